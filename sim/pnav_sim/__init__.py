@@ -1,0 +1,1 @@
+"""The virtual robot: world, sensors, motors, drives and a virtual Jetson."""
