@@ -16,6 +16,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config googletest libgtest
 	gcc-avr binutils-avr avr-libc arduino-core-avr avrdude \
 	simavr libsimavr-dev libsimavrparts1 libelf-dev socat
 
+PY_DIRS := $(wildcard host sim hil tests protocol)
 SETUP_STAMP := $(BUILD)/.setup-apt
 VENV_STAMP := $(VENV)/.installed
 
@@ -59,15 +60,15 @@ test-python: setup
 	$(PY) -m pytest
 
 lint: setup
-	$(PY) -m ruff check host sim hil tests protocol
-	$(PY) -m ruff format --check host sim hil tests protocol
+	$(PY) -m ruff check $(PY_DIRS)
+	$(PY) -m ruff format --check $(PY_DIRS)
 	$(PY) -m mypy
 	@files=$$(git ls-files '*.cpp' '*.h' '*.hpp' '*.c' | grep -v '^build/'); \
 	if [ -n "$$files" ]; then clang-format --dry-run -Werror $$files; fi
 
 format: setup
-	$(PY) -m ruff format host sim hil tests protocol
-	$(PY) -m ruff check --fix host sim hil tests protocol
+	$(PY) -m ruff format $(PY_DIRS)
+	$(PY) -m ruff check --fix $(PY_DIRS)
 	@files=$$(git ls-files '*.cpp' '*.h' '*.hpp' '*.c'); [ -z "$$files" ] || clang-format -i $$files
 
 test: setup test-prereqs test-native test-python lint
