@@ -1,0 +1,146 @@
+// The PDMS board: sampling, conversion, relays, trips, failsafe, EEPROM and the wire protocol, driven
+// by one poll() per main-loop iteration. Owns no hardware: everything comes in through pdms_hal.h.
+#pragma once
+
+#include <stdint.h>
+
+#include "pdms_config.h"
+#include "pdms_hal.h"
+#include "pdms_protocol.h"
+#include "pdms_safety.h"
+#include "pdms_sampling.h"
+#include "pdms_sensors.h"
+
+namespace pdms {
+
+struct FirmwareIdentity {
+  uint8_t major;
+  uint8_t minor;
+  uint8_t patch;
+  uint32_t build_id;  // first 8 hex digits of the git commit
+  const char* board_name;
+};
+
+// What the STATUS message reports, kept since boot (the decoder keeps its own counters).
+struct BoardCounters {
+  uint32_t tx_dropped;        // TELEMETRY frames not sent because the transmit queue was full
+  uint32_t replies_dropped;   // ACK/NAK/info frames that did not fit (the host retries)
+  uint32_t telemetry_sent;
+  uint32_t rx_ring_overruns;  // bytes the UART lost before the decoder saw them
+  uint32_t adc_overruns;
+  uint16_t loop_time_max_us;  // since the last STATUS
+};
+
+class Board {
+ public:
+  static const uint16_t kRxBytesPerPoll = 64;  // bounds one iteration; the UART ring holds the rest
+  static const uint16_t kTelemetryReserveBytes = 96;  // queue space kept free for replies and faults
+  static const uint8_t kRememberedRequests = 4;
+
+  Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& eeprom, System& system,
+        SampleRing& samples, const FirmwareIdentity& identity);
+
+  // Loads the configuration, sets the relays to their boot states, announces the board.
+  void begin(uint8_t reset_cause_bits);
+  // One main-loop iteration. Returns true when the loop is healthy (the glue then kicks the watchdog).
+  bool poll();
+
+  LinkState link_state() const;
+  uint8_t relay_state() const { return relays_.state(); }
+  uint16_t fault_flags() const { return fault_flags_; }
+  const BoardConfig& config() const { return config_; }
+  const BoardCounters& counters() const { return counters_; }
+  const FrameDecoder& decoder() const { return decoder_; }
+  uint32_t sample_seq() const { return sample_seq_; }
+  // The channel set the ADC interrupt should convert (always all eight: trips watch every channel).
+  static uint8_t adc_channel_mask() { return 0xFF; }
+
+ private:
+  enum class Pending : uint8_t { kNone = 0, kHello = 1, kConfig = 2 };
+  struct Answer {
+    uint16_t request_id;
+    uint8_t command_id;
+    uint8_t result;  // ResultCode
+    uint8_t field_index;
+    bool valid;
+  };
+
+  void apply_config();
+  void apply_relays();
+  void handle_frame();
+  void handle_rejected(FrameDecoder::Event event);
+  void execute(uint8_t command_id, uint16_t request_id);
+  ResultCode run_command(uint8_t command_id, uint8_t* field_index);
+  ResultCode on_hello(const Hello& hello, uint8_t* field_index);
+  ResultCode on_set_relays(const SetRelays& command, uint8_t* field_index);
+  ResultCode on_configure_stream(const ConfigureStream& command, uint8_t* field_index);
+  ResultCode on_set_calibration(const SetCalibration& command, uint8_t* field_index);
+  ResultCode on_set_limits(const SetLimits& command, uint8_t* field_index);
+  ResultCode on_set_failsafe(const SetFailsafe& command);
+  ResultCode on_clear_faults(const ClearFaults& command);
+  void answer(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index);
+  const Answer* remembered(uint16_t request_id, uint8_t command_id) const;
+  void remember(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index);
+
+  void drain_samples();
+  void finish_calibration();
+  void finish_save();
+  void send_pending();
+  void send_telemetry();
+  void send_status();
+  void send_fault(FaultKind kind, uint8_t channel, int16_t value_milli);
+  void send_device_info(uint16_t request_id);
+  template <typename Message>
+  bool send(const Message& message, bool is_telemetry);
+
+  Clock& clock_;
+  DigitalOutputs& outputs_;
+  ByteStream& link_;
+  System& system_;
+  SampleRing& samples_;
+  FirmwareIdentity identity_;
+
+  BoardConfig config_;
+  ConfigStore store_;
+  ChannelConverter converters_[kChannelCount];
+  Decimator decimator_;
+  OvercurrentMonitor overcurrent_;
+  RelayBank relays_;
+  HostWatch host_;
+  FrameDecoder decoder_;
+  BoardCounters counters_;
+
+  uint8_t reset_cause_;
+  uint16_t fault_flags_;
+  bool eeprom_valid_;
+  bool unsaved_changes_;
+  uint8_t tx_seq_;
+  uint32_t sample_seq_;
+  uint32_t now_us_;
+  uint32_t uptime_ms_;
+  uint32_t uptime_rest_us_;
+  uint32_t last_poll_us_;
+  uint32_t next_telemetry_us_;
+  uint32_t telemetry_period_us_;
+  uint32_t next_status_us_;
+  int16_t last_mean_[kChannelCount];
+  int16_t last_min_[kChannelCount];
+  int16_t last_max_[kChannelCount];
+
+  // A command whose answer takes more than one iteration (calibration, save, info sequences).
+  uint16_t busy_request_id_;
+  uint8_t busy_command_id_;
+  uint8_t calibration_mask_;
+  uint16_t calibration_target_;
+  uint32_t calibration_sum_[kChannelCount];
+  uint16_t calibration_count_[kChannelCount];
+  Pending pending_;
+  uint16_t pending_request_id_;
+  uint8_t pending_index_;
+  bool reboot_after_flush_;
+
+  Answer answers_[kRememberedRequests];
+  uint8_t next_answer_;
+};
+
+}  // namespace pdms

@@ -1,0 +1,99 @@
+#include "pdms_safety.h"
+
+namespace pdms {
+
+void RelayBank::configure(const RelaySetup* setups) {
+  active_low_ = boot_ = safe_ = 0;
+  for (uint8_t i = 0; i < kRelayCount; i++) {
+    uint8_t bit = static_cast<uint8_t>(1u << i);
+    if (setups[i].active_low) active_low_ |= bit;
+    if (setups[i].boot_on) boot_ |= bit;
+    if (setups[i].safe_on) safe_ |= bit;
+  }
+}
+
+void RelayBank::boot() {
+  tripped_ = 0;
+  state_ = boot_;
+}
+
+uint8_t RelayBank::command(uint8_t mask, uint8_t values) {
+  state_ = static_cast<uint8_t>((state_ & ~mask) | (values & mask));
+  state_ = static_cast<uint8_t>(state_ & ~tripped_);
+  return state_;
+}
+
+void RelayBank::go_safe() { state_ = static_cast<uint8_t>(safe_ & ~tripped_); }
+
+void RelayBank::trip(uint8_t relay_mask) {
+  tripped_ |= relay_mask;
+  state_ = static_cast<uint8_t>(state_ & ~relay_mask);
+}
+
+void OvercurrentMonitor::configure(uint8_t channel, const CurrentLimit& limit,
+                                   const ChannelConverter& converter) {
+  if (channel >= kChannelCount) return;
+  zero_q4_[channel] = converter.zero_q4();
+  scale_q8_[channel] = converter.scale();
+  bound_q4_[channel] = limit.threshold_ma > 0 ? converter.delta_q4_for(limit.threshold_ma) : 0;
+  duration_us_[channel] = static_cast<uint32_t>(limit.duration_ms) * 1000u;
+  above_ = static_cast<uint8_t>(above_ & ~(1u << channel));
+}
+
+OvercurrentMonitor::OvercurrentMonitor() {
+  for (uint8_t i = 0; i < kChannelCount; i++) {
+    zero_q4_[i] = 0;
+    bound_q4_[i] = 0;
+    duration_us_[i] = 0;
+    above_since_us_[i] = 0;
+    scale_q8_[i] = 0;
+  }
+  clear();
+}
+
+// Re-arms every channel and keeps the limits.
+void OvercurrentMonitor::clear() {
+  for (uint8_t i = 0; i < kChannelCount; i++) peak_milli_[i] = 0;
+  above_ = 0;
+  tripped_ = 0;
+}
+
+bool OvercurrentMonitor::on_sample(uint8_t channel, uint16_t raw_count, uint32_t now_us) {
+  if (channel >= kChannelCount) return false;
+  uint8_t bit = static_cast<uint8_t>(1u << channel);
+  int32_t bound = bound_q4_[channel];
+  if (bound == 0 || (tripped_ & bit)) return false;
+  int32_t delta = (static_cast<int32_t>(raw_count) << 4) - zero_q4_[channel];
+  if (delta < 0) delta = -delta;
+  if (delta < bound) {
+    above_ = static_cast<uint8_t>(above_ & ~bit);
+    return false;
+  }
+  if (!(above_ & bit)) {
+    above_ |= bit;
+    above_since_us_[channel] = now_us;
+  }
+  if (now_us - above_since_us_[channel] < duration_us_[channel]) return false;
+  tripped_ |= bit;
+  above_ = static_cast<uint8_t>(above_ & ~bit);
+  peak_milli_[channel] = (delta * scale_q8_[channel] + 2048) >> 12;
+  return true;
+}
+
+void HostWatch::on_handshake(uint32_t now_us) {
+  state_ = HostState::kConnected;
+  last_heard_us_ = now_us;
+}
+
+void HostWatch::on_host_frame(uint32_t now_us) {
+  if (state_ == HostState::kConnected) last_heard_us_ = now_us;
+}
+
+bool HostWatch::check_lost(uint32_t now_us) {
+  if (state_ != HostState::kConnected) return false;
+  if (now_us - last_heard_us_ < static_cast<uint32_t>(timeout_ms_) * 1000u) return false;
+  state_ = HostState::kLost;
+  return true;
+}
+
+}  // namespace pdms

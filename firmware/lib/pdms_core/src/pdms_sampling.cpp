@@ -1,0 +1,80 @@
+#include "pdms_sampling.h"
+
+namespace pdms {
+
+uint16_t SampleRing::take_overruns() {
+  uint16_t taken = overruns_;
+  overruns_ = static_cast<uint16_t>(overruns_ - taken);
+  return taken;
+}
+
+uint32_t mean_q4(const ChannelWindow& window) {
+  if (window.count == 0) return 0;
+  // A 16-bit division is several times cheaper than a 32-bit one on the AVR; short windows fit it.
+  if (window.sum <= 0x0FF0u && window.count <= 0xFF) {
+    uint16_t numerator = static_cast<uint16_t>((window.sum << 4) + (window.count >> 1));
+    return numerator / window.count;
+  }
+  return ((window.sum << 4) + (window.count >> 1)) / window.count;
+}
+
+void Decimator::clear(ChannelWindow* window) {
+  window->sum = 0;
+  window->count = 0;
+  window->min_count = 0xFFFF;
+  window->max_count = 0;
+}
+
+void Decimator::set_averaging(uint8_t samples) {
+  averaging_ = samples == 0 ? 1 : samples;
+  reset();
+}
+
+void Decimator::reset() {
+  for (uint8_t i = 0; i < kChannelCount; i++) {
+    clear(&block_[i]);
+    clear(&complete_[i]);
+  }
+  complete_mask_ = 0;
+  total_samples_ = 0;
+}
+
+void Decimator::add(uint8_t channel, uint16_t raw_count) {
+  if (channel >= kChannelCount) return;
+  ChannelWindow& block = block_[channel];
+  block.sum += raw_count;
+  block.count++;
+  if (raw_count < block.min_count) block.min_count = raw_count;
+  if (raw_count > block.max_count) block.max_count = raw_count;
+  total_samples_++;
+  if (block.count >= averaging_) {
+    complete_[channel] = block;
+    complete_mask_ |= static_cast<uint8_t>(1u << channel);
+    clear(&block);
+  }
+}
+
+ChannelWindow Decimator::take(uint8_t channel) {
+  ChannelWindow taken;
+  clear(&taken);
+  if (channel >= kChannelCount) return taken;
+  uint8_t bit = static_cast<uint8_t>(1u << channel);
+  if (complete_mask_ & bit) {
+    complete_mask_ = static_cast<uint8_t>(complete_mask_ & ~bit);
+    return complete_[channel];
+  }
+  taken = block_[channel];
+  clear(&block_[channel]);
+  return taken;
+}
+
+uint8_t next_enabled_channel(uint8_t mask, uint8_t current) {
+  if (mask == 0) return current;
+  for (uint8_t step = 1; step <= kChannelCount; step++) {
+    uint8_t candidate = static_cast<uint8_t>((current + step) & (kChannelCount - 1));
+    if (mask & (1u << candidate)) return candidate;
+  }
+  return current;
+}
+
+}  // namespace pdms

@@ -1,0 +1,55 @@
+// Sensor transfer functions and per-channel calibration, in fixed point so the AVR converts a window in
+// a few dozen cycles. Values come out in milli-units (mA for current sensors, mV for dividers) or in
+// ADC counts for raw channels. The calibration is the wire protocol's: a zero in counts x 16 and a gain
+// in ppm that multiplies the nominal sensitivity (mV/A of a current sensor, the ratio of a divider).
+#pragma once
+
+#include <stdint.h>
+
+#include "pdms_protocol.h"  // SensorType and ChannelUnit come from the wire definition
+#include "pdms_sampling.h"
+
+namespace pdms {
+
+const uint16_t kAdcReferenceMv = 5000;  // AVCC
+const uint32_t kGainUnityPpm = 1000000;
+const int32_t kMaxScaleQ8 = 131072;  // keeps (counts x 16) x scale inside int32
+const uint16_t kMaxZeroQ4 = kAdcMaxCount * 16;
+
+struct Calibration {
+  uint16_t zero_q4;   // the reading at zero current, ADC counts x 16
+  uint32_t gain_ppm;  // 1,000,000 = the datasheet sensitivity; a divider's ratio x 1e6
+};
+
+bool is_current_sensor(SensorType type);
+bool sensor_type_valid(uint8_t type);
+ChannelUnit unit_of(SensorType type);
+
+// The datasheet zero (ACS712: VCC/2 = 512 counts; others 0) as counts x 16.
+uint16_t nominal_zero_q4(SensorType type);
+// Gain of an INA169 board with other resistors than the 0.1 Ohm / 10 kOhm default.
+uint32_t ina169_gain_ppm(float r_shunt_ohm, float r_load_ohm);
+
+// Milli-units per ADC count x 256; 0 when the result would leave the fixed-point range.
+int32_t scale_q8(SensorType type, uint32_t gain_ppm);
+
+// A precomputed converter for one channel.
+class ChannelConverter {
+ public:
+  ChannelConverter() : zero_q4_(0), scale_q8_(256) {}
+  bool configure(SensorType type, const Calibration& calibration);
+  int32_t from_q4(int32_t counts_q4) const;
+  int32_t from_count(uint16_t raw_count) const { return from_q4(static_cast<int32_t>(raw_count) << 4); }
+  int32_t zero_q4() const { return zero_q4_; }
+  int32_t scale() const { return scale_q8_; }
+  // The smallest |counts x 16 - zero| that reads above magnitude_milli (for the per-sample trip check).
+  int32_t delta_q4_for(int32_t magnitude_milli) const;
+
+ private:
+  int32_t zero_q4_;
+  int32_t scale_q8_;
+};
+
+int16_t saturate_i16(int32_t value);
+
+}  // namespace pdms

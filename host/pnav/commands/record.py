@@ -1,0 +1,124 @@
+"""`pnav record --port PATH --out BAG [--rrd FILE]`: record the board to a rosbag2 (MCAP) and/or .rrd."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    from pnav.link.cli_support import add_board_arguments
+
+    parser = subparsers.add_parser(
+        "record",
+        help="record the power board to a ROS 2 bag (MCAP) and optionally a rerun .rrd",
+        description="Record telemetry (rails in W and Wh), relay states, faults and link counters until "
+        "SIGINT/SIGTERM or --duration. Files are closed cleanly on either signal; a bag cut short by a "
+        "crash still opens (MCAP chunks are checkpointed every second).",
+    )
+    add_board_arguments(parser)
+    parser.add_argument("--out", required=True, help="bag folder to create (must not exist)")
+    parser.add_argument("--rrd", default=None, help="also write a rerun recording to this file")
+    parser.add_argument(
+        "--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)"
+    )
+    parser.add_argument(
+        "--jetson",
+        choices=["none", "auto", "tegrastats", "ina3221"],
+        default="none",
+        help="also record the Jetson's rails from this power source",
+    )
+    parser.set_defaults(handler=run)
+
+
+class _StopSignalError(Exception):
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pnav.board_profile import load_board_profile
+    from pnav.errors import PnavError
+    from pnav.link.cli_support import open_board
+    from pnav.link.core import FaultReceived, TelemetryReceived
+    from pnav.recording import open_recorder
+
+    if args.duration < 0:
+        raise PnavError(f"--duration {args.duration} is negative", "give seconds, or 0 for no limit")
+    out = Path(args.out)
+    if out.exists():
+        raise PnavError(f"{out} exists already", "give a new folder name for the bag")
+    profile = load_board_profile(args.profile)
+    jetson = _jetson_source(args.jetson)
+    board = open_board(args)
+    recorder = open_recorder(out, args.rrd, {relay.index: relay.name for relay in profile.relays})
+    windows = 0
+
+    def on_event(event: Any) -> None:
+        nonlocal windows
+        stamp_ns = time.time_ns()
+        if isinstance(event, TelemetryReceived):
+            windows += 1
+            recorder.power(
+                stamp_ns, event.sample, board.meter.snapshot(board.clock.now_s(), with_stats=False)
+            )
+        elif isinstance(event, FaultReceived):
+            fault = event.fault
+            recorder.fault(
+                stamp_ns,
+                event.device_timestamp_us,
+                fault.kind.name.lower(),
+                fault.channel,
+                fault.value_milli,
+                fault.relay_state,
+                int(fault.fault_flags),
+            )
+
+    def stop(signum: int, frame: Any) -> None:
+        raise _StopSignalError()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    board.listeners.append(on_event)
+    started_s = board.clock.now_s()
+    try:
+        while not args.duration or board.clock.now_s() - started_s < args.duration:
+            board.run_for(1.0 if not args.duration else min(1.0, args.duration))
+            recorder.link_stats(time.time_ns(), board.core.link_counters())
+            if jetson is not None and (power := jetson.read()) is not None:
+                recorder.jetson(time.time_ns(), power)
+            recorder.checkpoint()
+    except _StopSignalError:
+        pass
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        recorder.close()
+        board.close()
+        if jetson is not None:
+            jetson.close()
+    print(
+        json.dumps(
+            {"bag": str(out), "rrd": args.rrd, "telemetry_windows": windows, **board.core.link_counters()}
+        )
+    )
+    sys.stdout.flush()
+    return 0
+
+
+def _jetson_source(name: str) -> Any:
+    from pnav.errors import PnavError
+    from pnav.jetson.sources import create_source, detect_sources
+
+    if name == "none":
+        return None
+    if name == "auto":
+        found = detect_sources()
+        if not found:
+            raise PnavError("no Jetson power source on this machine", "use --jetson none off a Jetson")
+        name = found[0]
+    return create_source(name)

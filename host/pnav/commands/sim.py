@@ -1,0 +1,130 @@
+"""`pnav sim`: the virtual robot world. `render` draws a world or a ROS map to a PNG; `run` drives the
+waypoint loop of a built-in world and prints the trajectory summary (and the virtual Jetson's power)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from pnav.errors import PnavError
+
+WORLDS = ("turtlebot3", "office", "warehouse")
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("sim", help="the virtual robot world (Box2D, LiDAR, localization)")
+    actions = parser.add_subparsers(dest="sim_command", metavar="ACTION", required=True)
+
+    render = actions.add_parser("render", help="draw a world or a ROS map (map.yaml) as a top-down PNG")
+    source = render.add_mutually_exclusive_group(required=True)
+    source.add_argument("--map", type=Path, help="a map_server map.yaml (its .pgm beside it)")
+    source.add_argument("--world", choices=WORLDS, help="a built-in world")
+    render.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    render.add_argument("--profile", default="turtlebot_waffle", help="robot profile (name or .toml path)")
+    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--seconds", type=float, default=0.0, help="drive the loop this long first (path)")
+    render.set_defaults(handler=_render)
+
+    run = actions.add_parser("run", help="drive a built-in world's waypoint loop and print a summary")
+    run.add_argument("--world", choices=WORLDS, required=True)
+    run.add_argument("--seconds", type=float, required=True, help="simulated seconds (lock-step)")
+    run.add_argument("--profile", default="turtlebot_waffle", help="robot profile (name or .toml path)")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--people", type=int, default=None, help="number of people (default: the world's)")
+    run.add_argument("--particles", type=int, default=500, help="MCL max_particles (500..3000)")
+    run.add_argument("--beams", type=int, default=60, help="beams per MCL update")
+    run.add_argument("--no-localization", action="store_true", help="steer by the ground truth")
+    run.add_argument("--record", type=Path, help="write a rerun recording (.rrd) of the run")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run.set_defaults(handler=_run)
+
+
+def _check_particles(count: int) -> None:
+    from pnav_sim.localization.mcl import MAX_PARTICLES, MIN_PARTICLES
+
+    if not MIN_PARTICLES <= count <= MAX_PARTICLES:
+        raise PnavError(f"--particles {count} is out of range", f"use {MIN_PARTICLES}..{MAX_PARTICLES}")
+
+
+def _render(args: argparse.Namespace) -> int:
+    from pnav.profile import load_profile
+    from pnav_sim.render import Scene, render_png
+    from pnav_sim.world.layouts import from_map, load_layout
+    from pnav_sim.world.loop import run_loop
+    from pnav_sim.world.world import World
+
+    if args.out.suffix.lower() != ".png":
+        raise PnavError(f"--out {args.out} is not a .png file", "name the output FILE.png")
+    if args.seconds < 0:
+        raise PnavError(f"--seconds {args.seconds} is negative", "give 0 or more seconds")
+    profile = load_profile(args.profile)
+    layout = from_map(args.map) if args.map is not None else load_layout(args.world)
+    path: list[tuple[float, float]] = []
+    particles = None
+    if args.seconds > 0 and len(layout.waypoints) >= 2:
+        result = run_loop(layout, profile, seconds=args.seconds, seed=args.seed)
+        assert result.world is not None
+        world = result.world
+        path = [(x, y) for x, y, _ in result.trajectory]
+        particles = result.mcl.particles if result.mcl is not None else None
+    else:
+        world = World(layout, profile, seed=args.seed)
+    scan = world.scan()
+    body = world.body_spec
+    scene = Scene(
+        robot_pose=world.true_pose,
+        robot_size_m=(body.length_m, body.width_m),
+        scan_points=scan.points_world(),
+        path=path,
+        people=world.people_circles(),
+        particles=particles,
+        frustum=world.camera_frustum(),
+        waypoints=layout.waypoints,
+    )
+    width_px, height_px = render_png(layout, args.out, scene)
+    print(
+        f"{args.out}: {width_px} x {height_px} px, world {layout.name}, {len(layout.segments)} wall segments"
+    )
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pnav.profile import load_profile
+    from pnav_sim.world.layouts import load_layout
+    from pnav_sim.world.loop import run_loop
+
+    if not args.no_localization:
+        _check_particles(args.particles)
+    if args.record is not None and args.record.suffix != ".rrd":
+        raise PnavError(f"--record {args.record} is not a .rrd file", "name the recording FILE.rrd")
+    result = run_loop(
+        load_layout(args.world),
+        load_profile(args.profile),
+        seconds=args.seconds,
+        seed=args.seed,
+        people=args.people,
+        localize=not args.no_localization,
+        max_particles=args.particles,
+        beams=args.beams,
+        record=args.record,
+    )
+    summary = result.summary
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(
+        f"world {summary['world']} ({summary['robot']}), {summary['seconds']:g} s: "
+        f"{summary['distance_m']:.2f} m, {summary['waypoints_reached']} waypoints, {summary['loops']} loops"
+    )
+    if "localization" in summary:
+        loc = summary["localization"]
+        print(
+            f"localization: mean error {loc['position_error_mean_m']:.3f} m / "
+            f"{loc['yaw_error_mean_rad']:.3f} rad, max {loc['position_error_max_m']:.3f} m / "
+            f"{loc['yaw_error_max_rad']:.3f} rad"
+        )
+    if "jetson" in summary:
+        print(f"jetson: {summary['jetson']['power_w']:.2f} W")
+    return 0

@@ -1,0 +1,166 @@
+"""Runs `tegrastats --interval N` and parses its lines as they come (a daemon thread reads the pipe)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from pnav.errors import PnavError
+from pnav.jetson.sources import JetsonPower
+from pnav.jetson.tegrastats import MalformedLineError, ParseCounters, TegrastatsSample, is_comment, parse_line
+
+# JetPack installs tegrastats in /usr/bin; some older L4T releases left it in the home folder.
+TEGRASTATS_CANDIDATES = ("tegrastats", "/usr/bin/tegrastats", "/home/nvidia/tegrastats")
+DEFAULT_INTERVAL_MS = 500
+
+
+def find_tegrastats() -> str | None:
+    for candidate in TEGRASTATS_CANDIDATES:
+        found = shutil.which(candidate)
+        if found is not None:
+            return found
+    return None
+
+
+def tegrastats_available() -> bool:
+    return find_tegrastats() is not None
+
+
+def start_tegrastats(
+    interval_ms: int = DEFAULT_INTERVAL_MS, executable: str | Path | None = None
+) -> subprocess.Popen[str]:
+    """`tegrastats --interval N` with its output on a text pipe; PnavError if it cannot run."""
+    if not 1 <= interval_ms <= 3_600_000:
+        raise PnavError(f"tegrastats interval {interval_ms} ms is out of range", "use 1..3600000 ms")
+    found = str(executable) if executable is not None else find_tegrastats()
+    if found is None or not Path(found).exists():
+        raise PnavError(
+            "tegrastats was not found", "run on a Jetson with JetPack installed, or use the ina3221 source"
+        )
+    try:
+        return subprocess.Popen(
+            [found, "--interval", str(interval_ms)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+        )
+    except OSError as error:
+        raise PnavError(f"cannot start {found} ({error.strerror})", "check that it is executable") from error
+
+
+def stop_tegrastats(process: subprocess.Popen[str]) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=2.0)
+    if process.stdout is not None:
+        process.stdout.close()
+
+
+def iter_tegrastats_lines(
+    interval_ms: int = DEFAULT_INTERVAL_MS, executable: str | Path | None = None
+) -> Iterator[str]:
+    """The live lines of tegrastats; the process is stopped when the iteration ends."""
+    process = start_tegrastats(interval_ms, executable)
+    try:
+        assert process.stdout is not None
+        yield from process.stdout
+    finally:
+        stop_tegrastats(process)
+
+
+class TegrastatsReader:
+    """Starts tegrastats and keeps the newest sample; malformed lines are counted and skipped."""
+
+    def __init__(
+        self,
+        interval_ms: int = DEFAULT_INTERVAL_MS,
+        executable: str | Path | None = None,
+        on_sample: Callable[[TegrastatsSample], None] | None = None,
+    ) -> None:
+        self.counters = ParseCounters()
+        self._on_sample = on_sample
+        self._latest: TegrastatsSample | None = None
+        self._lock = threading.Lock()
+        self._new_sample = threading.Condition(self._lock)
+        self._process = start_tegrastats(interval_ms, executable)
+        self._thread = threading.Thread(target=self._pump, name="tegrastats", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        assert self._process.stdout is not None
+        for line in self._process.stdout:
+            if is_comment(line):
+                continue
+            try:
+                sample = parse_line(line)
+            except MalformedLineError as error:
+                with self._lock:
+                    self.counters.skipped += 1
+                    self.counters.last_error = str(error)
+                continue
+            with self._lock:
+                self.counters.parsed += 1
+                self._latest = sample
+                self._new_sample.notify_all()
+            if self._on_sample is not None:
+                self._on_sample(sample)
+
+    def latest(self) -> TegrastatsSample | None:
+        with self._lock:
+            return self._latest
+
+    def wait_for_samples(self, count: int, timeout_s: float) -> bool:
+        """Block until `count` samples were parsed in all (or the timeout passes)."""
+        with self._lock:
+            return self._new_sample.wait_for(lambda: self.counters.parsed >= count, timeout=timeout_s)
+
+    @property
+    def running(self) -> bool:
+        return self._process.poll() is None
+
+    def close(self) -> None:
+        if self._process.poll() is None:
+            self._process.terminate()
+            try:
+                self._process.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+        self._thread.join(timeout=2.0)
+        stop_tegrastats(self._process)
+
+    def __enter__(self) -> TegrastatsReader:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+class TegrastatsSource:
+    """The tegrastats reader as a registry PowerSource."""
+
+    name = "tegrastats"
+
+    def __init__(self, interval_ms: int = DEFAULT_INTERVAL_MS, executable: str | Path | None = None) -> None:
+        self.reader = TegrastatsReader(interval_ms=interval_ms, executable=executable)
+
+    def read(self) -> JetsonPower | None:
+        sample = self.reader.latest()
+        if sample is None:
+            return None
+        return JetsonPower(
+            source=self.name,
+            rails_mw={name: rail.current_mw for name, rail in sample.rails.items()},
+            average_mw={name: rail.average_mw for name, rail in sample.rails.items()},
+        )
+
+    def close(self) -> None:
+        self.reader.close()

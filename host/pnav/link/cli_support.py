@@ -1,0 +1,37 @@
+"""What the board subcommands (monitor, relay, calibrate, record) share: arguments and opening the board."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def add_board_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--port", required=True, help="the board's serial port, e.g. /dev/pdms or /dev/ttyACM0"
+    )
+    parser.add_argument(
+        "--profile", default="donkey", help="robot profile: a shipped name (donkey) or a .toml path"
+    )
+    parser.add_argument(
+        "--connect-timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the handshake"
+    )
+
+
+def open_board(args: argparse.Namespace, clock: Any = None) -> Any:
+    """Load the profile (errors first, before any port is touched), open the port and handshake."""
+    from pnav.board_profile import load_board_profile
+    from pnav.clock import MonotonicClock
+    from pnav.errors import PnavError
+    from pnav.link.board import Board
+
+    if args.connect_timeout <= 0:
+        raise PnavError(f"--connect-timeout {args.connect_timeout} is not positive", "give seconds, e.g. 5")
+    profile = load_board_profile(args.profile)
+    board = Board(args.port, profile, clock or MonotonicClock())
+    try:
+        board.connect(timeout_s=args.connect_timeout)
+    except BaseException:
+        board.close()
+        raise
+    return board

@@ -1,0 +1,98 @@
+"""Recordings of the board and the Jetson: a rosbag2 (MCAP) bag and a rerun .rrd, written side by side."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+from pnav.jetson.sources import JetsonPower
+from pnav.power.meter import BoardSample, PowerSnapshot
+
+
+class RecordingSink(Protocol):
+    def power(self, stamp_ns: int, sample: BoardSample, snapshot: PowerSnapshot) -> None: ...
+
+    def relays(self, stamp_ns: int, relay_state: int) -> None: ...
+
+    def fault(
+        self,
+        stamp_ns: int,
+        device_timestamp_us: int,
+        kind: str,
+        channel: int,
+        value_milli: int,
+        relay_state: int,
+        fault_flags: int,
+    ) -> None: ...
+
+    def link_stats(self, stamp_ns: int, counters: Mapping[str, int]) -> None: ...
+
+    def jetson(self, stamp_ns: int, power: JetsonPower) -> None: ...
+
+    def checkpoint(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class Recorder:
+    """Fans every record out to the open sinks (a bag, an rrd, or both)."""
+
+    def __init__(self, sinks: list[RecordingSink]) -> None:
+        self.sinks = sinks
+
+    def power(self, stamp_ns: int, sample: BoardSample, snapshot: PowerSnapshot) -> None:
+        for sink in self.sinks:
+            sink.power(stamp_ns, sample, snapshot)
+
+    def fault(
+        self,
+        stamp_ns: int,
+        device_timestamp_us: int,
+        kind: str,
+        channel: int,
+        value_milli: int,
+        relay_state: int,
+        fault_flags: int,
+    ) -> None:
+        for sink in self.sinks:
+            sink.fault(stamp_ns, device_timestamp_us, kind, channel, value_milli, relay_state, fault_flags)
+
+    def link_stats(self, stamp_ns: int, counters: Mapping[str, int]) -> None:
+        for sink in self.sinks:
+            sink.link_stats(stamp_ns, counters)
+
+    def jetson(self, stamp_ns: int, power: JetsonPower) -> None:
+        for sink in self.sinks:
+            sink.jetson(stamp_ns, power)
+
+    def checkpoint(self) -> None:
+        for sink in self.sinks:
+            sink.checkpoint()
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def open_recorder(bag: str | Path | None, rrd: str | Path | None, relay_names: Mapping[int, str]) -> Recorder:
+    from pnav.recording.bag import BagRecorder
+    from pnav.recording.rrd import RrdRecorder
+
+    sinks: list[Any] = []
+    try:
+        if bag is not None:
+            sinks.append(BagRecorder(bag, relay_names))
+        if rrd is not None:
+            sinks.append(RrdRecorder(rrd, relay_names))
+    except BaseException:
+        for sink in sinks:
+            sink.close()
+        raise
+    return Recorder(sinks)

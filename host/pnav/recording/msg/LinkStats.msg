@@ -1,0 +1,12 @@
+# Host-side counters of the serial link to the board.
+std_msgs/Header header
+uint64 frames_ok
+uint64 crc_errors
+uint64 bad_frames
+uint64 bytes_skipped
+uint64 sequence_gaps
+uint64 telemetry_lost
+uint32 reconnects
+uint32 board_resets
+uint32 command_retries
+uint32 command_failures

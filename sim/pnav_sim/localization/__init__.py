@@ -1,0 +1,21 @@
+"""Monte Carlo localization (AMCL's models) on the world's occupancy grid."""
+
+from pnav_sim.localization.mcl import (
+    MAX_PARTICLES,
+    MIN_PARTICLES,
+    LikelihoodField,
+    MclConfig,
+    MonteCarloLocalization,
+    PoseEstimate,
+    pose_error,
+)
+
+__all__ = [
+    "MAX_PARTICLES",
+    "MIN_PARTICLES",
+    "LikelihoodField",
+    "MclConfig",
+    "MonteCarloLocalization",
+    "PoseEstimate",
+    "pose_error",
+]

@@ -1,0 +1,1 @@
+"""Maps shipped with the package (ROS map_server format); attributions in SOURCE.md."""

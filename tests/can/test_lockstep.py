@@ -1,0 +1,124 @@
+"""Host and drives in one process in lock-step simulated time (python-can `virtual`): ramps and deadlines."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from pnav.motors.controller import MotorController
+from pnav.motors.interface import CanConfig
+from pnav.motors.kinematics import Twist
+from pnav.profile import load_profile
+from pnav_sim.drives.drive import EMCY_RPDO_TIMEOUT
+from pnav_sim.drives.lockstep import LockstepClock
+from pnav_sim.drives.rig import VirtualDriveRig
+
+CYCLE_S = 0.02
+
+
+@pytest.fixture
+def lockstep() -> Iterator[tuple[MotorController, VirtualDriveRig, LockstepClock]]:
+    profile = load_profile("donkey")
+    clock = LockstepClock()
+    rig = VirtualDriveRig(profile, clock, with_adapter=False)
+    clock.attach(rig.bank)
+    can = CanConfig.from_profile(profile)
+    can = dataclasses.replace(can, interface="virtual", channel=rig.channel)
+    controller = MotorController.from_profile(profile, clock, can=can)
+    controller.start()
+    try:
+        yield controller, rig, clock
+    finally:
+        controller.shutdown()
+        rig.close()
+
+
+def test_wheels_accelerate_no_faster_than_the_profile_allows(
+    lockstep: tuple[MotorController, VirtualDriveRig, LockstepClock],
+) -> None:
+    """GIVEN the robot at rest WHEN a twist needing 2000 motor RPM is held THEN after 0.25 s of simulated time
+    the wheels are near 4000 rpm/s * 0.25 s = 1000 RPM, not at 2000, and by 1 s they have reached 2000 RPM."""
+    controller, rig, clock = lockstep
+    twist = Twist(2000.0 / controller.kinematics.twist_to_motor_rpm(Twist(1.0, 0.0, 0.0))[0], 0.0, 0.0)
+    started_s = clock.now_s()
+    speeds: dict[float, list[float]] = {}
+    for _ in range(50):
+        controller.command(twist)
+        clock.sleep_s(CYCLE_S)
+        status = controller.step()
+        speeds[round(clock.now_s() - started_s, 3)] = [wheel.velocity_rpm for wheel in status.wheels]
+    quarter = speeds[0.26]
+    assert all(700.0 < rpm < 1150.0 for rpm in quarter), quarter
+    assert all(rpm == pytest.approx(2000.0, abs=1.0) for rpm in speeds[1.0])
+    assert [state.wheel_rpm for state in rig.bank.wheel_states()] == pytest.approx([50.0] * 4, abs=0.1)
+    assert rig.bank.motor_power_w() > 4 * 0.525
+
+
+def test_a_silent_host_makes_the_drives_fault_on_their_rpdo_deadline(
+    lockstep: tuple[MotorController, VirtualDriveRig, LockstepClock],
+) -> None:
+    """GIVEN the robot driving WHEN the host stops sending (no more control cycles) THEN each drive faults by
+    itself with EMCY 0x8250 (RPDO timeout) after its deadline and stops its motor."""
+    controller, rig, clock = lockstep
+    for _ in range(25):
+        controller.command(Twist(0.2, 0.0, 0.0))
+        clock.sleep_s(CYCLE_S)
+        controller.step()
+    clock.sleep_s(2.0)
+    states = rig.bank.wheel_states()
+    assert [state.state for state in states] == ["FAULT"] * 4
+    assert [drive.error_code for drive in rig.bank.drives.values()] == [EMCY_RPDO_TIMEOUT] * 4
+    assert all(state.velocity_rpm == 0.0 for state in states)
+    status = controller.step()
+    assert status.mode == "fault"
+    assert {fault.error_code for fault in status.faults} == {EMCY_RPDO_TIMEOUT}
+
+
+def test_shutdown_leaves_every_drive_without_torque(
+    lockstep: tuple[MotorController, VirtualDriveRig, LockstepClock],
+) -> None:
+    """GIVEN the robot driving WHEN the controller shuts down THEN every drive is in SWITCH ON DISABLED (no
+    torque) and its motor coasts to a stop; a second shutdown does nothing."""
+    controller, rig, clock = lockstep
+    for _ in range(25):
+        controller.command(Twist(0.2, 0.0, 0.0))
+        clock.sleep_s(CYCLE_S)
+        controller.step()
+    controller.shutdown()
+    clock.sleep_s(1.0)
+    assert [state.state for state in rig.bank.wheel_states()] == ["SWITCH ON DISABLED"] * 4
+    assert all(state.velocity_rpm == 0.0 for state in rig.bank.wheel_states())
+    controller.shutdown()
+
+
+def test_differential_base_with_a_vendor_eds_turns_and_integrates_yaw(tmp_path: Path) -> None:
+    """GIVEN the TurtleBot profile (differential, right drive mounted mirrored) and the host reading the drives'
+    dictionary from an EDS file WHEN it turns at 0.5 rad/s on the spot for 1 s of simulated time THEN the drives
+    turn in the same direction (mirror mount), odometry yaw is about 0.5 rad and x stays near zero."""
+    profile = load_profile("turtlebot_waffle")
+    clock = LockstepClock()
+    rig = VirtualDriveRig(profile, clock, with_adapter=False)
+    clock.attach(rig.bank)
+    eds_path = rig.bank.export_eds(tmp_path)[0]
+    can = dataclasses.replace(CanConfig.from_profile(profile), interface="virtual", channel=rig.channel)
+    controller = MotorController.from_profile(profile, clock, can=can, object_dictionary=eds_path)
+    controller.start()
+    try:
+        yaw_rate = 0.5
+        status = controller.step()
+        for _ in range(50):
+            controller.command(Twist(0.0, 0.0, yaw_rate))
+            clock.sleep_s(CYCLE_S)
+            status = controller.step()
+        left, right = rig.bank.wheel_states()
+        assert left.velocity_rpm < 0 and right.velocity_rpm < 0  # opposite wheels, mirrored mounting
+        assert left.wheel_rpm == pytest.approx(-right.wheel_rpm)
+        assert status.measured.angular_z_rad_s == pytest.approx(yaw_rate, rel=0.02)
+        assert 0.35 < status.pose.yaw_rad < 0.55
+        assert abs(status.pose.x_m) < 0.005
+    finally:
+        controller.shutdown()
+        rig.close()

@@ -1,0 +1,321 @@
+"""The harness on its own, running its SELF-TEST firmware (hil/harness/selftest/selftest.c, not the product
+firmware): UART bridge both ways, ADC feeding, pin reports, reset causes, EEPROM file, unplug, several
+boards, wire faults, UART timing, lock-step determinism. Everything runs in lock-step simulated time."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from pnav.errors import PnavError
+from pnav_hil.board import HarnessError, VirtualBoard
+from pnav_hil.client import PtyClient
+
+pytestmark = pytest.mark.hil
+
+BOOT_US = 20_000.0
+
+
+def ask(board: VirtualBoard, client: PtyClient, line: str, duration_us: float = 5_000.0) -> str:
+    """Sends one command line to the self-test program and returns the lines it answered."""
+    client.take()
+    client.write(line.encode() + b"\n")
+    board.advance_us(duration_us, client)
+    return client.take().decode(errors="replace")
+
+
+@pytest.fixture()
+def board(harness_path: Path, selftest_elf: Path, tmp_path: Path) -> VirtualBoard:
+    vb = VirtualBoard(selftest_elf, tmp_path / "pdms0", harness=harness_path, eeprom_path=tmp_path / "ee.bin")
+    vb.start()
+    yield vb  # type: ignore[misc]
+    vb.close()
+
+
+@pytest.fixture()
+def client(board: VirtualBoard) -> PtyClient:
+    c = PtyClient(board.link_path)
+    board.advance_us(BOOT_US, c)
+    assert c.take() == b"selftest ready\n"
+    yield c  # type: ignore[misc]
+    c.close()
+
+
+def test_uart_bridge_carries_bytes_both_ways(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the self-test program booted behind the pty link
+    WHEN the host sends `ping` and an unknown line
+    THEN the answers come back on the same link, and the harness counted the bytes each way."""
+    assert ask(board, client, "ping") == "pong\n"
+    assert ask(board, client, "hello") == "? hello\n"
+    stats = board.stats()
+    assert stats.rx_bytes == len("ping\nhello\n")
+    assert stats.tx_bytes == len("selftest ready\npong\n? hello\n")
+    assert stats.rx_lost == stats.tx_lost == 0
+
+
+def test_adc_inputs_follow_constants_sines_and_sample_streams(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN constant millivolts on A0/A1, a sine on A2 and a sample stream on A3
+    WHEN the program reads its free-running ADC
+    THEN each reading is mV * 1023 / 5000 (10-bit, AVCC reference) of the value at its conversion."""
+    board.set_adc_mv(0, 1000.0)
+    board.set_adc_mv(1, 4999.0)
+    board.set_adc_sine(2, 2500.0, 2000.0, 0.0, 90.0)  # frequency 0 Hz, phase 90 deg: constant 4500 mV
+    board.set_adc_samples(3, 1_000_000.0, [3000.0])
+    board.set_adc_mv(7, 6000.0)  # above AVCC: the pin saturates
+    board.advance_us(5_000.0, client)
+    words = ask(board, client, "adc").split()
+    assert words[0] == "adc"
+    values = [int(w) for w in words[1:9]]
+    assert values[0] == 1000 * 1023 // 5000
+    assert values[1] == 4999 * 1023 // 5000
+    assert abs(values[2] - 4500 * 1023 // 5000) <= 1
+    assert values[3] == 3000 * 1023 // 5000
+    assert values[7] in (1022, 1023)
+    conversions = board.stats().conversions
+    assert min(conversions) > 0
+    assert max(conversions) - min(conversions) <= 1  # the ISR steps through all eight channels
+
+
+def test_sample_stream_is_evaluated_at_conversion_time(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN a stream on A4 that is 1000 mV for 10 ms and 4000 mV afterwards
+    WHEN the program is asked for its reading before and after the step
+    THEN it sees the value of the stream at the time of its conversions."""
+    board.set_adc_samples(4, 10_000.0, [1000.0, 4000.0])
+    board.advance_us(2_000.0, client)  # every channel converted at least twice since
+    before = int(ask(board, client, "adc", 3_000.0).split()[5])
+    board.advance_us(10_000.0, client)
+    after = int(ask(board, client, "adc", 3_000.0).split()[5])
+    assert before == 1000 * 1023 // 5000
+    assert after == 4000 * 1023 // 5000
+
+
+def test_noise_is_seeded_and_has_the_requested_spread(
+    harness_path: Path, selftest_elf: Path, tmp_path: Path
+) -> None:
+    """GIVEN two boards with the same seed and 20 mV rms noise on A5
+    WHEN both take the same readings
+    THEN the readings are identical between the boards and spread over several LSB."""
+    series: list[list[int]] = []
+    for run in range(2):
+        with (
+            VirtualBoard(selftest_elf, tmp_path / f"n{run}", harness=harness_path, seed=7) as vb,
+            PtyClient(vb.link_path) as c,
+        ):
+            vb.advance_us(BOOT_US, c)
+            vb.set_adc_mv(5, 2500.0, noise_rms_mv=20.0)
+            series.append([int(ask(vb, c, "adc", 2_000.0).split()[6]) for _ in range(12)])
+    assert series[0] == series[1]
+    assert max(series[0]) - min(series[0]) >= 4  # 20 mV rms is ~4 LSB rms
+    assert abs(sum(series[0]) / len(series[0]) - 2500 * 1023 / 5000) < 8
+
+
+def test_pin_changes_are_reported_with_simulated_time(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the program drives PORTA (relay pins 22..29)
+    WHEN it writes 0x0f at a known simulated time
+    THEN the harness reports exactly that change, timestamped within the command's 5 ms window."""
+    start_us = board.now_us
+    assert ask(board, client, "port 0f") == "port 0f\n"
+    changes = [e for e in board.pin_events() if e.t_us >= start_us]
+    assert [(e.porta, e.ddra) for e in changes] == [(0x0F, 0xFF)]
+    assert start_us < changes[0].t_us < start_us + 5_000.0
+    assert board.pins() == (0x0F, 0xFF)
+    states = board.relay_states()  # donkey profile: relays 0..3 active-low -> high pins are off
+    assert states == {"motors": False, "lidar": False, "camera": False, "compute": False}
+    ask(board, client, "port f0")
+    assert all(board.relay_states().values())
+
+
+def test_reset_causes_external_and_watchdog(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the program saves MCUSR in .init3
+    WHEN the harness resets the chip (DTR-like), and later the program hangs until the watchdog bites
+    THEN it reports power-on first, then external reset (EXTRF), then watchdog reset (WDRF); pins go to
+    inputs at each reset and the harness saw every reset."""
+    assert ask(board, client, "cause") == "cause 01\n"
+    board.reset()
+    board.advance_us(BOOT_US, client)
+    assert client.take() == b"selftest ready\n"
+    assert ask(board, client, "cause") == "cause 02\n"
+    hang_start_us = board.now_us
+    assert ask(board, client, "hang", 400_000.0) == "hanging\nselftest ready\n"
+    assert ask(board, client, "cause") == "cause 08\n"
+    resets = board.events("reset")
+    assert [e.fields["by"] for e in resets] == ["command", "chip"]
+    bite_us = float(resets[1].fields["t_us"]) - hang_start_us
+    assert 240_000 < bite_us < 300_000  # WDTO_250MS
+    assert any(e.ddra == 0 for e in board.pin_events())
+
+
+def test_eeprom_survives_reset_and_harness_restart(
+    harness_path: Path, selftest_elf: Path, tmp_path: Path
+) -> None:
+    """GIVEN a board with an EEPROM file
+    WHEN the program writes a byte, the chip resets, and later the harness is restarted on the same file
+    THEN the byte reads back each time, and a fresh file starts erased (0xFF)."""
+    eeprom = tmp_path / "ee.bin"
+    with (
+        VirtualBoard(selftest_elf, tmp_path / "a", harness=harness_path, eeprom_path=eeprom) as vb,
+        PtyClient(vb.link_path) as c,
+    ):
+        vb.advance_us(BOOT_US, c)
+        assert ask(vb, c, "ee 100") == "ee 100 255\n"
+        assert ask(vb, c, "ee 100 42") == "ee 100 42\n"
+        vb.reset()
+        vb.advance_us(BOOT_US, c)
+        assert ask(vb, c, "ee 100").endswith("ee 100 42\n")
+    assert eeprom.stat().st_size == 4096
+    assert eeprom.read_bytes()[100] == 42
+    with (
+        VirtualBoard(selftest_elf, tmp_path / "b", harness=harness_path, eeprom_path=eeprom) as vb,
+        PtyClient(vb.link_path) as c,
+    ):
+        vb.advance_us(BOOT_US, c)
+        assert ask(vb, c, "ee 100") == "ee 100 42\n"
+
+
+def test_bad_eeprom_file_is_refused(harness_path: Path, selftest_elf: Path, tmp_path: Path) -> None:
+    """GIVEN an EEPROM file of the wrong size
+    WHEN a board starts on it
+    THEN the harness refuses with a message naming the file and the fix."""
+    eeprom = tmp_path / "short.bin"
+    eeprom.write_bytes(b"\x00" * 10)
+    with pytest.raises(HarnessError, match="4096-byte EEPROM image"):
+        VirtualBoard(selftest_elf, tmp_path / "x", harness=harness_path, eeprom_path=eeprom).start()
+
+
+def test_unplug_removes_the_link_and_replug_restores_it(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN a connected client
+    WHEN the cable is pulled and plugged back
+    THEN the link path disappears, the client's port fails, output meanwhile is lost, and a new client on
+    the same path talks to the same (still running) program."""
+    board.unplug()
+    assert not board.link_path.exists()
+    board.advance_us(10_000.0)
+    assert client.wait_received(10**9, timeout_s=2.0) is False
+    assert client.error is not None
+    board.plug()
+    assert board.link_path.is_symlink()
+    with PtyClient(board.link_path) as again:
+        assert ask(board, again, "ping") == "pong\n"
+        assert ask(board, again, "cause") == "cause 01\n"  # no reset happened
+
+
+def test_two_boards_run_side_by_side(harness_path: Path, selftest_elf: Path, tmp_path: Path) -> None:
+    """GIVEN two boards on distinct link paths
+    WHEN each gets a different pin voltage
+    THEN each client sees its own board's reading."""
+    with (
+        VirtualBoard(selftest_elf, tmp_path / "b0", harness=harness_path) as b0,
+        VirtualBoard(selftest_elf, tmp_path / "b1", harness=harness_path) as b1,
+        PtyClient(b0.link_path) as c0,
+        PtyClient(b1.link_path) as c1,
+    ):
+        for vb, c, mv in ((b0, c0, 1000.0), (b1, c1, 3000.0)):
+            vb.set_adc_mv(0, mv)
+            vb.advance_us(BOOT_US, c)
+        assert int(ask(b0, c0, "adc").split()[1]) == 1000 * 1023 // 5000
+        assert int(ask(b1, c1, "adc").split()[1]) == 3000 * 1023 // 5000
+
+
+def test_wire_faults_drop_and_corrupt_bytes(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN every host->board byte corrupted (1e6 ppm), then every board->host byte dropped
+    WHEN the host sends `ping`
+    THEN the program never sees `ping` (it answers something else), then the host receives nothing;
+    after clearing the faults the link works again and the harness counted each injected fault."""
+    board.wire_fault("rx", "corrupt", 1_000_000)
+    assert ask(board, client, "ping") == ""  # the newline was corrupted too: no line was completed
+    board.clear_wire_faults()
+    garbage = ask(board, client, "")
+    assert garbage.startswith("? ") and "ping" not in garbage
+    board.wire_fault("tx", "drop", 1_000_000)
+    client.write(b"ping\n")
+    board.advance_us(5_000.0, client)
+    board.clear_wire_faults()
+    stats = board.stats()
+    assert stats.rx_corrupted == 5
+    assert stats.tx_dropped == len("pong\n")
+    client.take()
+    assert ask(board, client, "ping") == "pong\n"
+    with pytest.raises(PnavError, match=r"rx\|tx"):
+        board.wire_fault("sideways", "drop", 1)
+
+
+def test_uart_bytes_take_ten_bit_times(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN 1 Mbaud 8N1 (UBRR 1, U2X)
+    WHEN the program sends a 20,000-byte burst
+    THEN the harness times each byte as 10 bits (160 cycles) instead of simavr's 11 (176): more bytes leave
+    in 150 ms than 11-bit timing allows, at most one per 10 us (a polled UDRE adds the loop's cycles)."""
+    start = board.stats()
+    ask(board, client, "burst 20000", 150_000.0)
+    sent_in_150ms = board.stats().tx_bytes - start.tx_bytes
+    board.advance_us(100_000.0, client)
+    assert board.stats().uart_cycles_per_byte == 160
+    assert 150_000 * 16 // 176 < sent_in_150ms <= 150_000 * 16 // 160
+    assert client.take().endswith(b"\nend\n")
+
+
+def test_sleeping_cpu_is_counted_as_idle(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the program idles in SLEEP until a byte arrives
+    WHEN 50 ms pass
+    THEN most of those cycles are counted as sleep cycles, and the next byte wakes it up."""
+    ask(board, client, "sleep")
+    before = board.stats().sleep_cycles
+    board.advance_us(50_000.0, client)
+    slept = board.stats().sleep_cycles - before
+    assert slept > 0.5 * 50_000 * 16  # the ADC ISR still wakes it every 104 us
+    assert ask(board, client, "ping").endswith("pong\n")
+
+
+def test_lock_step_runs_are_deterministic(harness_path: Path, selftest_elf: Path, tmp_path: Path) -> None:
+    """GIVEN the same program, inputs and command sequence twice
+    WHEN both runs finish
+    THEN every byte and every pin event time is identical."""
+    runs = []
+    for run in range(2):
+        with (
+            VirtualBoard(selftest_elf, tmp_path / f"d{run}", harness=harness_path) as vb,
+            PtyClient(vb.link_path) as c,
+        ):
+            vb.set_adc_sine(6, 2500.0, 2000.0, 333.0)
+            vb.advance_us(BOOT_US, c)
+            text = ask(vb, c, "port 0a") + ask(vb, c, "adc") + ask(vb, c, "port 05")
+            runs.append((text, [(e.t_us, e.porta) for e in vb.pin_events()], vb.stats().cycle))
+    assert runs[0] == runs[1]
+
+
+def test_control_channel_rejects_bad_commands(board: VirtualBoard) -> None:
+    """GIVEN a running harness
+    WHEN it gets unknown or malformed commands
+    THEN each is refused with a message saying what is expected, and the harness keeps running."""
+    for line, expected in (
+        ("jump", "unknown command"),
+        ("adc 9 100", "CH"),
+        ("adc 0 lots", "millivolts"),
+        ("advance -5", "advance US"),
+        ("fault rx melt 5", "fault rx|tx"),
+    ):
+        with pytest.raises(HarnessError, match=expected):
+            board.command(line)
+    assert board.running
+    with pytest.raises(PnavError, match=r"0\.\.7"):
+        board.set_adc_mv(8, 1.0)
+
+
+def test_harness_command_line_errors(harness_path: Path, tmp_path: Path) -> None:
+    """GIVEN the harness binary
+    WHEN started without a link or with a firmware that does not exist
+    THEN it exits with status 2 and a one-line reason."""
+    missing = subprocess.run(
+        [str(harness_path), "--firmware", "x.elf"], capture_output=True, text=True, timeout=10
+    )
+    assert missing.returncode == 2 and "--link" in missing.stderr
+    absent = subprocess.run(
+        [str(harness_path), "--firmware", str(tmp_path / "none.elf"), "--link", str(tmp_path / "l")],
+        capture_output=True,
+        text=True,
+        timeout=10,
+    )
+    assert absent.returncode == 2
+    assert re.search(r"cannot read firmware .*none\.elf", absent.stderr)

@@ -1,0 +1,56 @@
+"""The deployment files: the systemd unit passes systemd-analyze verify, the udev rule is well formed and
+gives the board a stable name and group access without root."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+DEPLOY = Path(__file__).resolve().parents[2] / "host" / "deploy"
+UDEV_KEY = re.compile(r'^(?P<key>[A-Z_]+)(?:\{(?P<attr>[^}]+)\})?(?P<op>==|!=|\+=|-=|:=|=)"(?P<value>[^"]*)"$')
+UDEV_KEYS = {"SUBSYSTEM", "ATTRS", "KERNEL", "KERNELS", "SYMLINK", "GROUP", "MODE", "ENV", "TAG", "OWNER"}
+
+
+def test_unit_verifies(tmp_path: Path) -> None:
+    """GIVEN the unit with its ExecStart binary present WHEN `systemd-analyze verify` THEN no complaint."""
+    if shutil.which("systemd-analyze") is None:
+        pytest.skip("systemd-analyze is not installed")
+    text = (DEPLOY / "pnav-agent.service").read_text()
+    assert "User=pnav" in text and "User=root" not in text and "SupplementaryGroups=pdms" in text
+    binary = tmp_path / "pnav"
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
+    unit = tmp_path / "pnav-agent.service"
+    unit.write_text(text.replace("/opt/pnav/venv/bin/pnav", str(binary)))
+    result = subprocess.run(
+        ["systemd-analyze", "verify", "--man=no", str(unit)], capture_output=True, text=True, timeout=60
+    )
+    problems = [line for line in (result.stdout + result.stderr).splitlines() if "pnav-agent" in line]
+    assert result.returncode == 0 and problems == [], result.stdout + result.stderr
+
+
+def test_udev_rule_is_well_formed() -> None:
+    """GIVEN the udev rule WHEN each active line is parsed THEN every token is a known key with a valid
+    operator, and each rule names /dev/pdms, group pdms, mode 0660 (no world access, no root needed)."""
+    rules = [
+        line
+        for line in (DEPLOY / "99-pdms.rules").read_text().splitlines()
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
+    assert len(rules) >= 2
+    for line in rules:
+        tokens = {}
+        for token in (part.strip() for part in line.split(", ")):
+            match = UDEV_KEY.match(token)
+            assert match is not None, f"bad token {token!r}"
+            assert match["key"] in UDEV_KEYS
+            tokens[(match["key"], match["attr"])] = (match["op"], match["value"])
+        assert tokens[("SUBSYSTEM", None)] == ("==", "tty")
+        assert tokens[("SYMLINK", None)] == ("+=", "pdms")
+        assert tokens[("GROUP", None)] == ("=", "pdms")
+        assert tokens[("MODE", None)] == ("=", "0660")
+        assert tokens[("ATTRS", "idVendor")][0] == "=="

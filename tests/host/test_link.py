@@ -1,0 +1,309 @@
+"""The board link and the Board API over a real pty, against the minimal protocol test double in
+fake_board.py (see its docstring for why a double is used here; test_link_hil.py runs the real firmware).
+Lock-step: the Board's clock advances the fake board, so every run is deterministic."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import serial
+
+from pnav import protocol as wire
+from pnav.board_profile import BoardProfile, load_board_profile
+from pnav.link.board import Backoff, Board, HashMismatchError
+from pnav.link.core import LinkCore, LinkState, TimestampUnwrapper
+from pnav.link.transport import PortError, SerialTransport
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fake_board import FakeBoard, LockstepClock, RealtimeFake
+
+
+@pytest.fixture
+def profile() -> BoardProfile:
+    return load_board_profile("donkey")
+
+
+@pytest.fixture
+def fake(tmp_path: Path) -> Iterator[FakeBoard]:
+    board = FakeBoard(tmp_path / "pdms0")
+    yield board
+    board.close()
+
+
+def make_board(fake: FakeBoard, profile: BoardProfile) -> tuple[Board, LockstepClock]:
+    clock = LockstepClock(fake)
+    board = Board(str(fake.link), profile, clock, poll_s=0.002, backoff=Backoff(0.05, 2.0, 0.4))
+    clock.board = board
+    return board, clock
+
+
+def test_handshake_and_power_snapshot(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN the board streaming 1.5 A at 24 V on the motor rail WHEN the host connects and runs 1 s
+    THEN the handshake reports the board's tables, and W and Wh match I*V and I*V*t."""
+    board, clock = make_board(fake, profile)
+    with board:
+        info = board.connect(timeout_s=2.0)
+        assert info.device.board_name == "fake" and len(info.channels) == 8 and len(info.relays) == 4
+        assert board.profile_mismatches() == []
+        assert fake.executed["CONFIGURE_STREAM"] == 1 and fake.rate_hz == 100
+        start = board.meter.snapshot(clock.now_s()).rails["motor_24v"].energy_wh
+        board.run_for(1.0)
+        snapshot = board.snapshot()
+    motor = snapshot["power"]["rails"]["motor_24v"]
+    assert motor["power_w"] == pytest.approx(1.5 * 24.0)
+    assert motor["energy_wh"] - start == pytest.approx(1.5 * 24.0 * 1.0 / 3600, rel=0.02)
+    assert snapshot["relays"] == {"motors": False, "lidar": True, "camera": True, "compute": True}
+    assert snapshot["link"]["telemetry_lost"] == 0 and snapshot["link"]["sequence_gaps"] == 0
+    assert snapshot["link"]["heartbeats_sent"] >= 9
+
+
+def test_lost_ack_is_retried_and_not_executed_twice(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN the board's first ACK to SET_RELAYS is lost WHEN the host switches the motors on
+    THEN it resends the same request id after the timeout, the board executes it once, and it succeeds."""
+    board, _ = make_board(fake, profile)
+    with board:
+        board.connect(timeout_s=2.0)
+        fake.drop_acks["SET_RELAYS"] = 1
+        command = board.set_relay("motors", True)
+        board.run_for(0.05)
+        assert command.ok and command.attempts == 2
+        assert fake.executed["SET_RELAYS"] == 1 and fake.duplicates["SET_RELAYS"] == 1
+        assert board.core.counters.command_retries == 1
+        assert board.relay_states()["motors"] is True
+
+
+def test_hash_mismatch_is_refused_with_both_hashes(tmp_path: Path, profile: BoardProfile) -> None:
+    """GIVEN a board built from another definition WHEN the host connects
+    THEN it is refused with an error that prints both hashes and the fix, and no command is sent."""
+    other = FakeBoard(tmp_path / "pdms0", definition_hash=0x12345678)
+    try:
+        board, _ = make_board(other, profile)
+        with board, pytest.raises(HashMismatchError) as caught:
+            board.connect(timeout_s=2.0)
+        message = str(caught.value)
+        assert "0x12345678" in message and f"0x{wire.DEFINITION_HASH:08X}" in message
+        assert "flash" in message
+        assert board.core.state is LinkState.REFUSED
+        assert sum(other.executed.values()) == 0
+    finally:
+        other.close()
+
+
+def test_reconnect_after_unplug_with_backoff(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN a connected board WHEN the cable is pulled for 1 s and put back
+    THEN the host notices, retries with backoff, handshakes again and the stream resumes."""
+    board, _clock = make_board(fake, profile)
+    with board:
+        board.connect(timeout_s=2.0)
+        board.run_for(0.2)
+        fake.unplug()
+        board.run_for(1.0)
+        assert board.core.state is LinkState.DISCONNECTED and board.last_error
+        fake.plug()
+        assert board.wait_until(lambda: board.core.connected, 3.0)
+        windows = board.meter.samples
+        board.run_for(0.5)
+        assert board.meter.samples >= windows + 45
+        assert board.core.counters.reconnects == 1
+        assert fake.executed["CONFIGURE_STREAM"] >= 2
+
+
+def test_board_reset_reapplies_stream(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN a streaming board WHEN it resets (boot DEVICE_INFO, stream off, request ids forgotten)
+    THEN the host counts the reset, handshakes again and re-applies the stream configuration."""
+    board, _ = make_board(fake, profile)
+    with board:
+        board.connect(timeout_s=2.0)
+        board.run_for(0.2)
+        fake.reset()
+        assert board.wait_until(lambda: board.core.counters.board_resets == 1 and board.core.connected, 2.0)
+        assert fake.executed["CONFIGURE_STREAM"] == 2 and fake.rate_hz == 100
+        before = board.meter.samples
+        board.run_for(0.3)
+        assert board.meter.samples > before + 20
+        assert board.meter.snapshot(board.clock.now_s()).integration_gaps == 1
+
+
+def test_stalled_stream_reports_link_lost_and_reconnects(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN a board that goes silent WHEN the stall timeout (2.5 s) passes THEN the link is reported lost,
+    the power readings are flagged stale, and the host reopens the port and handshakes when it answers."""
+    board, clock = make_board(fake, profile)
+    with board:
+        board.connect(timeout_s=2.0)
+        fake.silent = True
+        board.run_for(2.6)
+        assert board.core.state is not LinkState.CONNECTED
+        assert board.meter.snapshot(clock.now_s()).stale
+        fake.silent = False
+        assert board.wait_until(lambda: board.core.connected, 3.0)
+
+
+def test_telemetry_gap_is_counted(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN the board skips one sample_seq WHEN streamed THEN telemetry_lost is 1."""
+    board, _ = make_board(fake, profile)
+    with board:
+        board.connect(timeout_s=2.0)
+        board.run_for(0.1)
+        fake.skip_seq_once = True
+        board.run_for(0.1)
+        assert board.core.counters.telemetry_lost == 1
+
+
+def test_get_config_collects_the_answer(fake: FakeBoard, profile: BoardProfile) -> None:
+    """GIVEN a connected board WHEN GET_CONFIG THEN the CONFIG reply is returned with the stream rate."""
+    board, _ = make_board(fake, profile)
+    with board:
+        board.connect(timeout_s=2.0)
+        config, _ = board.get_config()
+        assert config.rate_hz == 100
+
+
+def test_commands_before_connect_wait_for_the_handshake() -> None:
+    """GIVEN a core that is not connected WHEN a command is submitted THEN nothing is sent until connected."""
+    core = LinkCore()
+    command = core.submit(lambda rid: wire.SaveConfig(request_id=rid), "SAVE_CONFIG")
+    core.tick(0.0)
+    assert core.take_output() == b"" and not command.done
+    core.open(0.0)
+    frames = wire.FrameDecoder().feed(core.take_output())
+    assert [frame.msg_id for frame in frames] == [wire.MsgId.HELLO]
+
+
+def test_timestamp_unwrap() -> None:
+    """GIVEN a u32 device clock that wraps WHEN unwrapped THEN time keeps increasing."""
+    unwrap = TimestampUnwrapper()
+    assert [unwrap.unwrap(t) for t in (4_294_000_000, 4_294_967_000, 500, 10_000)] == [
+        4_294_000_000,
+        4_294_967_000,
+        4_294_967_796,
+        4_294_977_296,
+    ]
+
+
+# ---------------------------------------------------------------------- port errors
+
+
+def test_missing_port(tmp_path: Path) -> None:
+    """GIVEN no device at the path WHEN opened THEN one clear error naming the path and the udev fix."""
+    with pytest.raises(PortError, match="does not exist"):
+        SerialTransport.open(tmp_path / "ttyNONE")
+
+
+def test_not_a_serial_device(tmp_path: Path) -> None:
+    """GIVEN a regular file WHEN opened as a port THEN it is reported as not a serial device."""
+    path = tmp_path / "file"
+    path.write_text("x")
+    with pytest.raises(PortError, match="not a serial device"):
+        SerialTransport.open(path)
+
+
+def test_port_held_by_another_process(fake: FakeBoard) -> None:
+    """GIVEN another process holding the port with an exclusive lock WHEN `pnav monitor` opens it
+    THEN it exits 2 with one line saying the port is held and how to find the holder."""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"import serial,sys,time; s=serial.Serial({str(fake.link)!r}, exclusive=True); "
+            "print('held', flush=True); time.sleep(30)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        result = run_pnav("monitor", "--port", str(fake.link), "--once", "--json")
+        assert result.returncode == 2
+        assert result.stderr.count("\n") == 1 and "held by another process" in result.stderr
+    finally:
+        holder.kill()
+        holder.wait(timeout=5)
+
+
+def test_permission_denied(fake: FakeBoard) -> None:
+    """GIVEN a port the user may not open (pnav run as `nobody`, the pty owned by root, mode 0600)
+    WHEN `pnav monitor` opens it THEN exit 2 with one line naming the group fix."""
+    device = os.path.realpath(fake.link)
+    os.chmod(device, 0o600)
+    result = subprocess.run(
+        [
+            "setpriv",
+            "--reuid=nobody",
+            "--regid=nogroup",
+            "--clear-groups",
+            sys.executable,
+            "-m",
+            "pnav",
+            "monitor",
+            "--port",
+            device,
+            "--once",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+        env={**os.environ, "HOME": "/tmp"},
+    )
+    if "Permission denied" in result.stderr and "python" in result.stderr.lower():
+        pytest.skip("the venv is not readable by nobody on this machine")
+    assert result.returncode == 2, result.stderr
+    assert (
+        result.stderr.count("\n") == 1 and "permission denied" in result.stderr and "usermod" in result.stderr
+    )
+
+
+def run_pnav(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "pnav", *args], capture_output=True, text=True, timeout=60, check=False
+    )
+
+
+def test_cli_missing_port_exit_2(tmp_path: Path) -> None:
+    """GIVEN a missing port WHEN `pnav relay` THEN exit 2 and one line."""
+    result = run_pnav("relay", "--port", str(tmp_path / "nope"), "motors", "on")
+    assert result.returncode == 2 and result.stderr.count("\n") == 1 and "does not exist" in result.stderr
+
+
+def test_cli_unknown_relay_name_exit_2(tmp_path: Path) -> None:
+    """GIVEN a relay name the profile does not have WHEN `pnav relay` THEN exit 2 listing the names."""
+    result = run_pnav("relay", "--port", str(tmp_path / "nope"), "horn", "on")
+    assert result.returncode == 2 and "motors, lidar, camera, compute" in result.stderr
+
+
+def test_cli_monitor_once_json_against_a_board(fake: FakeBoard) -> None:
+    """GIVEN a board streaming in real time WHEN `pnav monitor --once --json` THEN one JSON snapshot with
+    the rails' W within the board's values, relays and link counters."""
+    with RealtimeFake(fake):
+        result = run_pnav("monitor", "--port", str(fake.link), "--once", "--json", "--duration", "0.5")
+    assert result.returncode == 0, result.stderr
+    snapshot = json.loads(result.stdout)
+    assert snapshot["link_state"] == "connected"
+    assert snapshot["power"]["rails"]["input_12v"]["power_w"] == pytest.approx(3.0 * 12.0)
+    assert snapshot["power"]["total"]["power_w"] == pytest.approx(1.5 * 24.0 + 3.0 * 12.0)
+    assert snapshot["relays"]["lidar"] is True and snapshot["link"]["frames_ok"] > 10
+
+
+def test_cli_relay_switches_the_board(fake: FakeBoard) -> None:
+    """GIVEN a board WHEN `pnav relay --port P motors on` THEN the board's motors relay is on, once."""
+    with RealtimeFake(fake):
+        result = run_pnav("relay", "--port", str(fake.link), "motors", "on")
+    assert result.returncode == 0, result.stderr
+    assert fake.relay_state & 1 and fake.executed["SET_RELAYS"] == 1
+    assert json.loads(result.stdout)["relays"]["motors"] is True
+
+
+def test_serial_port_is_locked_exclusively(fake: FakeBoard) -> None:
+    """GIVEN the transport holds the port WHEN a second client opens it exclusively THEN it fails."""
+    transport = SerialTransport.open(fake.link)
+    try:
+        with pytest.raises(serial.SerialException):
+            serial.Serial(str(fake.link), exclusive=True)
+    finally:
+        transport.close()

@@ -1,0 +1,168 @@
+"""Recordings: the rosbag2 (MCAP) bag opens with rosbags' AnyReader, also after a crash, and the rerun
+recording passes `rerun rrd verify`."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rosbags.highlevel import AnyReader
+
+from pnav.board_profile import BoardProfile, load_board_profile
+from pnav.clock import ManualClock
+from pnav.jetson.sources import JetsonPower
+from pnav.power import BoardSample, PowerMeter
+from pnav.recording import open_recorder
+from pnav.recording.bag import BagRecorder
+
+VALUES = {0: 1500, 1: 3000, 2: 1200, 3: 1400, 4: 24100, 5: 12050, 6: 19480, 7: 5020}
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def profile() -> BoardProfile:
+    return load_board_profile("donkey")
+
+
+def relay_names(profile: BoardProfile) -> dict[int, str]:
+    return {relay.index: relay.name for relay in profile.relays}
+
+
+def record(profile: BoardProfile, bag: Path | None, rrd: Path | None, count: int) -> None:
+    clock = ManualClock(1_700_000_000.0)
+    meter = PowerMeter(profile)
+    with open_recorder(bag, rrd, relay_names(profile)) as recorder:
+        for seq in range(count):
+            clock.advance_s(0.01)
+            relay_state = 0b1111 if seq < count // 2 else 0b1110
+            sample = BoardSample(seq * 10_000, seq, VALUES, clock.now_s(), relay_state=relay_state)
+            meter.update(sample)
+            stamp_ns = int(clock.now_s() * 1e9)
+            recorder.power(stamp_ns, sample, meter.snapshot(clock.now_s(), with_stats=False))
+            if seq == count // 2:
+                recorder.fault(stamp_ns, sample.timestamp_us, "overcurrent", 0, 5200, 0b1110, 1)
+                recorder.jetson(stamp_ns, JetsonPower("tegrastats", {"GPU": 930.0, "CPU": 2943.0}))
+                recorder.link_stats(stamp_ns, {"frames_ok": seq, "sequence_gaps": 0})
+
+
+def test_bag_opens_with_anyreader_and_holds_every_topic(tmp_path: Path, profile: BoardProfile) -> None:
+    """GIVEN 200 telemetry windows, a relay change, a fault, Jetson rails and link counters
+    WHEN recorded and closed THEN AnyReader lists every topic with its count and the values read back."""
+    bag = tmp_path / "run"
+    record(profile, bag, None, 200)
+    with AnyReader([bag]) as reader:
+        topics = {connection.topic: connection.msgcount for connection in reader.connections}
+        assert topics == {
+            "/pdms/power": 200,
+            "/pdms/bus/motor_24v": 200,
+            "/pdms/bus/input_12v": 200,
+            "/pdms/relays": 2,
+            "/pdms/faults": 1,
+            "/jetson/power": 1,
+            "/pdms/link": 1,
+        }
+        power = [c for c in reader.connections if c.topic == "/pdms/power"]
+        last = None
+        for connection, _, raw in reader.messages(connections=power):
+            last = reader.deserialize(raw, connection.msgtype)
+        assert last is not None and last.sample_seq == 199
+        motor = last.rails[0]
+        assert motor.rail == "motor_24v" and motor.current_ma == pytest.approx(1500.0)
+        assert motor.energy_wh == pytest.approx(1.5 * 24.1 * 1.99 / 3600, rel=1e-6)
+        bus = [c for c in reader.connections if c.topic == "/pdms/bus/input_12v"]
+        for connection, _, raw in reader.messages(connections=bus):
+            state = reader.deserialize(raw, connection.msgtype)
+            assert state.voltage == pytest.approx(12.05) and state.location == "input_12v"
+            break
+        faults = [c for c in reader.connections if c.topic == "/pdms/faults"]
+        (fault,) = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=faults)]
+        assert fault.kind == "overcurrent" and fault.value_milli == 5200
+
+
+def test_existing_bag_path_is_refused(tmp_path: Path, profile: BoardProfile) -> None:
+    """GIVEN a path that exists WHEN a bag is opened there THEN a clear error, nothing overwritten."""
+    from pnav.errors import PnavError
+
+    (tmp_path / "old").mkdir()
+    with pytest.raises(PnavError, match="exists already"):
+        BagRecorder(tmp_path / "old", relay_names(profile))
+
+
+WRITER_SCRIPT = """
+import sys, time
+from pnav.board_profile import load_board_profile
+from pnav.power import BoardSample, PowerMeter
+from pnav.recording.bag import BagRecorder
+profile = load_board_profile("donkey")
+meter = PowerMeter(profile)
+values = {0: 1500, 1: 3000, 2: 1200, 3: 1400, 4: 24100, 5: 12050, 6: 19480, 7: 5020}
+recorder = BagRecorder(sys.argv[1], {r.index: r.name for r in profile.relays}, checkpoint_s=0.05)
+seq = 0
+deadline = time.monotonic() + 60
+while time.monotonic() < deadline:
+    sample = BoardSample(seq * 1000, seq, values, seq / 1000.0)
+    meter.update(sample)
+    recorder.power(1_000_000_000 + seq * 1_000_000, sample, meter.snapshot(seq / 1000.0, with_stats=False))
+    seq += 1
+"""
+
+
+def test_bag_cut_short_by_a_crash_still_opens(tmp_path: Path) -> None:
+    """GIVEN a process writing a bag WHEN it is killed with SIGKILL mid-stream (no close)
+    THEN the bag still opens with AnyReader and every message up to the last checkpoint reads back."""
+    bag = tmp_path / "crashed"
+    process = subprocess.Popen([sys.executable, "-c", WRITER_SCRIPT, str(bag)], env=dict(os.environ))
+    try:
+        deadline = time.monotonic() + 30
+        count = 0
+        while time.monotonic() < deadline and count < 300:
+            time.sleep(0.05)
+            metadata = bag / "metadata.yaml"
+            if metadata.exists():
+                count = json.loads(metadata.read_text())["rosbag2_bagfile_information"]["message_count"]
+        assert count >= 300, "the writer never checkpointed"
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+    assert process.returncode == -signal.SIGKILL
+    with AnyReader([bag]) as reader:
+        assert reader.message_count >= 300
+        seqs = [
+            reader.deserialize(raw, c.msgtype).sample_seq
+            for c, _, raw in reader.messages()
+            if c.topic == "/pdms/power"
+        ]
+    assert seqs == list(range(len(seqs))) and len(seqs) >= 100
+
+
+def test_rrd_passes_rerun_verify(tmp_path: Path, profile: BoardProfile) -> None:
+    """GIVEN a recording with telemetry, a fault and Jetson rails WHEN saved as .rrd
+    THEN `rerun rrd verify` accepts the file."""
+    rrd = tmp_path / "run.rrd"
+    record(profile, None, rrd, 1200)
+    assert rrd.stat().st_size > 1000
+    env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path / "config"), XDG_DATA_HOME=str(tmp_path / "data"))
+    rerun = Path(sys.executable).parent / "rerun"
+    result = subprocess.run(
+        [str(rerun), "rrd", "verify", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_rrd_and_bag_together(tmp_path: Path, profile: BoardProfile) -> None:
+    """GIVEN both outputs WHEN recorded at once THEN both files exist and the bag has every window."""
+    record(profile, tmp_path / "both", tmp_path / "both.rrd", 50)
+    with AnyReader([tmp_path / "both"]) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections}["/pdms/power"] == 50
+    assert (tmp_path / "both.rrd").stat().st_size > 0

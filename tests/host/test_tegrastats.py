@@ -1,0 +1,227 @@
+"""The tegrastats parser, reader and `pnav tegrastats` on real lines and on constructed variants."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pnav.jetson.reader import TegrastatsReader, TegrastatsSource
+from pnav.jetson.tegrastats import MalformedLineError, ParseCounters, parse_line, parse_lines
+
+DATA = Path(__file__).resolve().parent.parent / "data" / "tegrastats"
+REAL = DATA / "xavier_nano.txt"
+CONSTRUCTED = DATA / "constructed.txt"
+
+
+def sample_lines(path: Path) -> list[str]:
+    return [line for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+
+
+def test_real_nano_line() -> None:
+    """GIVEN the real Jetson Nano line WHEN parsed THEN rails, cores, GPU, EMC and temperatures match it."""
+    sample = parse_line(sample_lines(REAL)[0])
+    assert sample.timestamp is None
+    assert (sample.ram_used_mb, sample.ram_total_mb) == (1923.0, 3964.0)
+    assert [(c.load_pct, c.freq_mhz) for c in sample.cpu_cores] == [
+        (5.0, 1224.0),
+        (4.0, 1224.0),
+        (3.0, 1224.0),
+        (6.0, 1224.0),
+    ]
+    assert sample.gpu is not None and sample.gpu.load_pct == 0.0 and sample.gpu.freqs_mhz == (76.0,)
+    assert sample.emc is not None and sample.emc.freqs_mhz == (1600.0,)
+    assert sample.rails["POM_5V_IN"].current_mw == 1750.0
+    assert sample.rails["POM_5V_IN"].average_mw == 1628.0
+    assert sample.temperatures_c["PMIC"] == 50.0
+    assert sample.engines["APE"].freqs_mhz == (25.0,)
+    assert sample.unknown == ()
+
+
+def test_real_agx_xavier_lines_jetpack4_and_5() -> None:
+    """GIVEN the real AGX Xavier lines (JetPack 4 unitless, JetPack 5 mW with a date)
+    WHEN parsed THEN the six rails of the paper are read in mW and the JetPack 5 date is kept."""
+    jp4, jp5_idle, jp5_loaded = (parse_line(line) for line in sample_lines(REAL)[1:])
+    rails = ["GPU", "CPU", "SOC", "CV", "VDDRQ", "SYS5V"]
+    assert list(jp4.rails) == rails and list(jp5_idle.rails) == rails
+    assert jp4.rails["SYS5V"].current_mw == 1889.0
+    assert jp4.gpu is not None and jp4.gpu.load_pct == 0.0 and jp4.gpu.freqs_mhz == ()
+    assert jp5_idle.timestamp == "05-02-2024 19:52:00"
+    assert jp5_idle.gpu is not None and jp5_idle.gpu.freqs_mhz == (114.0,)
+    assert jp5_loaded.gpu is not None and jp5_loaded.gpu.load_pct == 99.0
+    assert jp5_loaded.rails["GPU"].current_mw == 13670.0 and jp5_loaded.rails["GPU"].average_mw == 12649.0
+    assert jp5_loaded.total_rail_power_mw == pytest.approx(13670 + 3531 + 4606 + 0 + 2304 + 4320)
+    assert jp5_loaded.cpu_cores[6].load_pct == 63.0
+    assert jp5_loaded.engines["VIC_FREQ"].freqs_mhz == (1036.0,)
+
+
+def test_constructed_tx2_jetpack4_offline_cores_and_sensor() -> None:
+    """GIVEN a TX2 line with offline cores and a -256C sensor WHEN parsed
+    THEN the cores are offline, the sensor reads None and the VDD_SYS rails are unitless mW."""
+    sample = parse_line(sample_lines(CONSTRUCTED)[0])
+    assert [core.online for core in sample.cpu_cores] == [True, False, False, True, True, True]
+    assert sample.cpu_cores[1].load_pct is None
+    assert sample.temperatures_c["AO"] is None
+    assert sample.rails["VDD_IN"].current_mw == 2826.0
+    assert sample.rails["VDD_SYS_GPU"].peak_mw is None
+
+
+def test_constructed_orin_two_gpcs_and_xavier_nx() -> None:
+    """GIVEN Xavier NX and AGX Orin lines WHEN parsed THEN GR3D frequencies are lists (1 or 2 GPCs)."""
+    nx, orin = (parse_line(line) for line in sample_lines(CONSTRUCTED)[1:3])
+    assert nx.gpu is not None and nx.gpu.load_pct == 17.0 and nx.gpu.freqs_mhz == (305.0,)
+    assert list(nx.rails) == ["VDD_IN", "VDD_CPU_GPU_CV", "VDD_SOC"]
+    assert orin.gpu is not None and orin.gpu.freqs_mhz == (0.0, 0.0)
+    assert orin.rails["VIN_SYS_5V0"].current_mw == 2421.0
+    assert len(orin.cpu_cores) == 12 and sum(core.online for core in orin.cpu_cores) == 8
+    assert orin.temperatures_c["GPU"] is None and orin.temperatures_c["tj"] == 46.5
+
+
+def test_constructed_thor_jetpack7() -> None:
+    """GIVEN the Thor (JetPack 7) variants WHEN parsed THEN cur/avg/peak power, three GPC frequencies,
+    the cluster frequency after the bracket and loads that are absent stay absent (None, not 0)."""
+    loaded, idle = (parse_line(line) for line in sample_lines(CONSTRUCTED)[3:5])
+    assert loaded.rails["VIN"].current_mw == 124486.0
+    assert loaded.rails["VIN"].average_mw == 36487.0 and loaded.rails["VIN"].peak_mw == 124486.0
+    assert loaded.gpu is not None and loaded.gpu.freqs_mhz == (1574.0, 1574.0, 1574.0)
+    assert loaded.engines["VIC"].online is False
+    assert loaded.engines["NVENC0_FREQ"].freqs_mhz == (1691.0,)
+    assert loaded.temperatures_c["cpu"] == 58.25
+    assert loaded.unknown == ("FUTURE_TOKEN", "value")
+    assert idle.gpu is not None and idle.gpu.load_pct is None
+    assert idle.emc is not None and idle.emc.load_pct is None and idle.emc.freqs_mhz == (4266.0,)
+    assert [(c.online, c.load_pct, c.freq_mhz) for c in idle.cpu_cores] == [
+        (True, 0.0, 2601.0),
+        (True, 5.0, 2601.0),
+        (False, None, None),
+    ]
+
+
+def test_paper_line_with_spaces_inside_brackets() -> None:
+    """GIVEN the paper's line (spaces after the commas in CPU [...]) WHEN parsed THEN all 8 cores are read."""
+    sample = parse_line(sample_lines(CONSTRUCTED)[5])
+    assert len(sample.cpu_cores) == 8 and sample.cpu_cores[4].load_pct == 30.0
+    assert sample.gpu is not None and sample.gpu.freqs_mhz == (318.0,)
+    assert sample.rails["SOC"].current_mw == 2942.0
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "Unknown command: tegrastats --bogus",
+        "RAM 2047/7853MB CPU [bad,off] GR3D_FREQ 0%",
+        "GR3D_FREQ 150%@76",
+        "RAM lots",
+        "",
+    ],
+)
+def test_malformed_lines_raise(line: str) -> None:
+    """GIVEN a line that is not a sample, or a known field with a bad value WHEN parsed THEN it raises."""
+    with pytest.raises(MalformedLineError):
+        parse_line(line)
+
+
+def test_parse_lines_counts_parsed_and_skipped() -> None:
+    """GIVEN both data files WHEN streamed THEN every sample parses and the 2 malformed lines are counted."""
+    counters = ParseCounters()
+    lines = REAL.read_text().splitlines() + CONSTRUCTED.read_text().splitlines()
+    samples = list(parse_lines(lines, counters))
+    assert counters.parsed == len(samples) == 4 + 6
+    assert counters.skipped == 2 and counters.last_error is not None
+
+
+def run_pnav(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "pnav", *args],
+        input=stdin,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+
+
+def test_cli_json_one_object_per_line_then_summary() -> None:
+    """GIVEN the constructed file WHEN `pnav tegrastats FILE --json` THEN one JSON object per sample or
+    malformed line, and a last summary line with the counts."""
+    result = run_pnav("tegrastats", str(CONSTRUCTED), "--json")
+    assert result.returncode == 0, result.stderr
+    objects = [json.loads(line) for line in result.stdout.splitlines()]
+    assert objects[-1]["summary"]["lines_parsed"] == 6
+    assert objects[-1]["summary"]["lines_skipped"] == 2
+    samples = [obj for obj in objects[:-1] if "skipped" not in obj]
+    assert len(samples) == 6 and len(objects) == 6 + 2 + 1
+    assert samples[3]["rails"]["VIN"] == {"current_mw": 124486.0, "average_mw": 36487.0, "peak_mw": 124486.0}
+    assert samples[0]["cpu"][1] == {"index": 1, "online": False, "load_pct": None, "freq_mhz": None}
+
+
+def test_cli_reads_stdin() -> None:
+    """GIVEN a real line on stdin WHEN `pnav tegrastats - --json` THEN it is parsed."""
+    result = run_pnav("tegrastats", "-", "--json", stdin=sample_lines(REAL)[0] + "\n")
+    assert result.returncode == 0
+    first = json.loads(result.stdout.splitlines()[0])
+    assert first["rails"]["POM_5V_CPU"]["current_mw"] == 366.0
+
+
+def test_cli_missing_file_is_one_line_exit_2(tmp_path: Path) -> None:
+    """GIVEN a path that does not exist WHEN parsed THEN exit 2 and one line naming the problem and fix."""
+    result = run_pnav("tegrastats", str(tmp_path / "nope.txt"))
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "does not exist" in result.stderr
+
+
+def fake_tegrastats(tmp_path: Path) -> Path:
+    """A stand-in for NVIDIA's tegrastats binary (which cannot run off a Jetson; a test double):
+    it honours --interval and prints the real captured lines, plus one malformed line, in a loop."""
+    lines = tmp_path / "lines.txt"
+    lines.write_text("\n".join([*sample_lines(REAL), "garbage line"]) + "\n")
+    script = tmp_path / "tegrastats"
+    script.write_text(
+        "#!/bin/sh\n"
+        'interval=1000\nwhile [ $# -gt 0 ]; do [ "$1" = --interval ] && interval=$2; shift; done\n'
+        'delay=$(awk "BEGIN {print $interval/1000}")\n'
+        f'while true; do cat "{lines}"; sleep "$delay"; done\n'
+    )
+    script.chmod(script.stat().st_mode | stat.S_IXUSR)
+    return script
+
+
+def test_reader_runs_the_binary_with_interval(tmp_path: Path) -> None:
+    """GIVEN a tegrastats executable WHEN the reader runs it with --interval 20
+    THEN samples arrive, the malformed line is counted, and close() stops the process."""
+    with TegrastatsReader(interval_ms=20, executable=fake_tegrastats(tmp_path)) as reader:
+        assert reader.wait_for_samples(8, timeout_s=10.0)
+        assert reader.counters.skipped >= 1
+        latest = reader.latest()
+        assert latest is not None and latest.rails
+    assert not reader.running
+
+
+def test_tegrastats_source_reads_rails(tmp_path: Path) -> None:
+    """GIVEN the registry source over a tegrastats executable WHEN read THEN rails come in mW."""
+    source = TegrastatsSource(interval_ms=20, executable=fake_tegrastats(tmp_path))
+    try:
+        assert source.reader.wait_for_samples(1, timeout_s=10.0)
+        deadline = time.monotonic() + 5.0
+        power = source.read()
+        while power is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+            power = source.read()
+        assert power is not None and power.source == "tegrastats" and power.total_mw > 0
+    finally:
+        source.close()
+
+
+def test_reader_without_binary_is_a_clear_error(tmp_path: Path) -> None:
+    """GIVEN no tegrastats at the path WHEN a reader starts THEN a PnavError names the fix."""
+    from pnav.errors import PnavError
+
+    with pytest.raises(PnavError, match="not found"):
+        TegrastatsReader(executable=tmp_path / "missing")
+    assert os.path.exists(tmp_path)

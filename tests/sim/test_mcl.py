@@ -1,0 +1,155 @@
+"""Monte Carlo localization on the TurtleBot3 map: convergence, tracking, run-time knobs, determinism."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pnav.errors import PnavError
+from pnav.profile import Profile
+from pnav_sim.localization import MclConfig, MonteCarloLocalization, pose_error
+from pnav_sim.world import World, load_layout
+from pnav_sim.world.controller import WaypointController
+from pnav_sim.world.layouts import Layout
+from pnav_sim.world.loop import mcl_for, run_loop
+
+
+@pytest.fixture(scope="module")
+def turtlebot3() -> Layout:
+    return load_layout("turtlebot3")
+
+
+def drive_with_mcl(
+    world: World, mcl: MonteCarloLocalization, seconds: float
+) -> list[tuple[float, float, float]]:
+    """Drives the loop by the ground truth for `seconds`, updating MCL on each scan; returns per scan the
+    position error, yaw error and the particle confidence."""
+    controller = WaypointController(world.kinematics, world.layout.waypoints)
+    steps_per_scan = round(1.0 / (world.lidar.rate_hz * world.step_s))
+    history = []
+    for _ in range(round(seconds / (world.step_s * steps_per_scan))):
+        for _ in range(steps_per_scan):
+            world.set_wheel_speeds(controller.command(world.true_pose))
+            world.step()
+        mcl.update(world.odometry.pose, world.scan())
+        estimate = mcl.estimate(world.odometry.pose)
+        history.append((*pose_error(estimate.pose, world.true_pose), estimate.confidence))
+    return history
+
+
+def test_converges_from_a_spread_start(turtlebot3: Layout, waffle: Profile) -> None:
+    """GIVEN 1000 particles spread uniformly over 1.2 m x 1.2 m and +-0.6 rad, off-centre from the true
+    pose (so the first estimate is wrong) WHEN the robot drives for 6 s THEN the estimate is within
+    0.1 m / 0.1 rad of the truth and the particle confidence has grown at least tenfold."""
+    world = World(turtlebot3, waffle, seed=11, people=0)
+    mcl = mcl_for(world, max_particles=1000, beams=60, seed=11)
+    x, y, yaw = world.true_pose
+    mcl.initialise_uniform((x - 0.3, y - 0.3, x + 0.9, y + 0.9), (yaw - 0.3, yaw + 0.9))
+    initial = mcl.estimate()
+    assert pose_error(initial.pose, world.true_pose)[0] > 0.3
+    history = drive_with_mcl(world, mcl, 6.0)
+    position_error, yaw_error, confidence = history[-1]
+    assert position_error < 0.1
+    assert yaw_error < 0.1
+    assert confidence > 10 * initial.confidence
+
+
+def test_tracks_a_loop_within_a_decimetre_and_a_tenth_of_a_radian(waffle: Profile) -> None:
+    """GIVEN the TurtleBot3 world with its four people and 500 particles, 60 beams, steering by the MCL
+    estimate WHEN a whole waypoint loop is driven THEN every estimate is within 0.1 m and 0.1 rad."""
+    result = run_loop(load_layout("turtlebot3"), waffle, seconds=62.0, seed=5, max_particles=500, beams=60)
+    summary = result.summary
+    assert summary["loops"] >= 1
+    assert summary["contact_s"] == 0.0
+    localization = summary["localization"]
+    assert localization["updates"] > 100
+    assert localization["position_error_max_m"] < 0.1
+    assert localization["yaw_error_max_rad"] < 0.1
+
+
+def test_mecanum_body_tracks_with_the_omni_model(donkey: Profile) -> None:
+    """GIVEN the Donkey (mecanum, omni odometry model) in the warehouse WHEN driving for 30 s THEN the
+    estimate stays within 0.1 m / 0.1 rad."""
+    result = run_loop(load_layout("warehouse"), donkey, seconds=30.0, seed=2, people=0)
+    assert result.mcl is not None and result.mcl.config.odom_model == "omni"
+    localization = result.summary["localization"]
+    assert result.summary["distance_m"] > 10.0
+    assert localization["position_error_max_m"] < 0.1
+    assert localization["yaw_error_max_rad"] < 0.1
+
+
+def test_particle_count_and_beams_change_at_run_time(turtlebot3: Layout, waffle: Profile) -> None:
+    """GIVEN a running filter with a listener WHEN max_particles is set to 3000 and later 500, and beams to
+    20 THEN the next updates carry (and publish) that many particles and use at most that many beams;
+    out-of-range values are refused."""
+    world = World(turtlebot3, waffle, seed=1, people=0)
+    mcl = mcl_for(world, max_particles=500, beams=60, seed=1)
+    mcl.initialise_gaussian(world.true_pose, 0.1, 0.05)
+    published: list[tuple[float, int]] = []
+    mcl.add_listener(lambda estimate, particles: published.append((estimate.x_m, particles.shape[0])))
+    drive_with_mcl(world, mcl, 1.0)
+    assert mcl.particles.shape == (500, 3)
+    assert len(published) == mcl.updates and published[-1] == (mcl.estimate().x_m, 500)
+    assert 50 < mcl.last_beams_used <= 60
+    mcl.set_max_particles(3000)
+    drive_with_mcl(world, mcl, 1.0)
+    assert mcl.particles.shape == (3000, 3)
+    assert published[-1][1] == 3000
+    mcl.set_max_particles(500)
+    mcl.set_beams(20)
+    drive_with_mcl(world, mcl, 1.0)
+    assert mcl.particles.shape == (500, 3) and mcl.max_particles == 500
+    assert 10 < mcl.last_beams_used <= 20
+    for bad in (20, 3001):
+        with pytest.raises(PnavError, match="max_particles"):
+            mcl.set_max_particles(bad)
+    with pytest.raises(PnavError, match="beams"):
+        mcl.set_beams(0)
+
+
+def test_same_seed_same_particles(turtlebot3: Layout, waffle: Profile) -> None:
+    """GIVEN two identical worlds and filters with the same seed WHEN driven alike THEN the particle sets
+    are identical; with another filter seed they differ."""
+
+    def particles(filter_seed: int) -> np.ndarray:
+        world = World(turtlebot3, waffle, seed=4)
+        mcl = mcl_for(world, max_particles=500, beams=30, seed=filter_seed)
+        mcl.initialise_gaussian(world.true_pose, 0.2, 0.1)
+        drive_with_mcl(world, mcl, 2.0)
+        return mcl.particles.copy()
+
+    first = particles(8)
+    np.testing.assert_array_equal(first, particles(8))
+    assert not np.array_equal(first, particles(9))
+
+
+def test_likelihood_field_values(turtlebot3: Layout) -> None:
+    """GIVEN the likelihood field WHEN looking up an occupied cell, a point far outside the map and a free
+    cell THEN they hold z_hit + z_rand/range_max, the capped far value, and something in between."""
+    config = MclConfig(max_particles=500)
+    mcl = MonteCarloLocalization(turtlebot3.grid, config)
+    field = mcl.field
+    grid = turtlebot3.grid
+    row, column = (int(v[0]) for v in np.nonzero(grid.occupied))
+    occupied_x = np.array([grid.origin_x_m + (column + 0.5) * grid.resolution_m])
+    occupied_y = np.array([grid.origin_y_m + (row + 0.5) * grid.resolution_m])
+    floor = config.z_rand / config.range_max_m
+    assert field.lookup(occupied_x, occupied_y)[0] == pytest.approx(config.z_hit + floor)
+    far = config.z_hit * math.exp(-(config.likelihood_max_dist_m**2) / (2 * config.sigma_hit_m**2)) + floor
+    assert field.lookup(np.array([500.0]), np.array([500.0]))[0] == pytest.approx(far)
+    free = field.lookup(np.array([-1.65]), np.array([-0.55]))[0]
+    assert far < free < config.z_hit + floor
+
+
+def test_filter_refuses_bad_use(turtlebot3: Layout, waffle: Profile) -> None:
+    """GIVEN a filter without particles, or a bad configuration WHEN used THEN a PnavError says what to do."""
+    world = World(turtlebot3, waffle, people=0)
+    mcl = MonteCarloLocalization(turtlebot3.grid, MclConfig(max_particles=500))
+    with pytest.raises(PnavError, match="initialise"):
+        mcl.update(world.odometry.pose, world.scan())
+    with pytest.raises(PnavError, match="odom_model"):
+        MonteCarloLocalization(turtlebot3.grid, MclConfig(odom_model="legs"))
+    with pytest.raises(PnavError, match="no free cell"):
+        mcl.initialise_uniform((100.0, 100.0, 101.0, 101.0), (0.0, 1.0))

@@ -1,0 +1,137 @@
+"""`pnav sim render` and `pnav sim run`: the PNG, the JSON summary, the rerun recording, bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pnav.cli import main
+
+from .conftest import TEST_MAP_YAML
+
+RERUN = Path(sys.executable).parent / "rerun"
+
+
+def test_render_world_draws_walls_robot_scan_and_path(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """GIVEN the office world WHEN rendered after driving 5 s THEN the PNG has the reported size and holds
+    black wall pixels, the robot's blue, the scan's red and the path's blue line."""
+    from PIL import Image
+
+    out = tmp_path / "office.png"
+    assert (
+        main(
+            ["sim", "render", "--world", "office", "--out", str(out), "--seconds", "5", "--profile", "donkey"]
+        )
+        == 0
+    )
+    assert "office" in capsys.readouterr().out
+    pixels = np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3)
+    colours = {tuple(p) for p in np.unique(pixels, axis=0)}
+    for colour in ((0, 0, 0), (70, 130, 255), (230, 20, 20), (30, 90, 220), (255, 150, 40)):
+        assert colour in colours, colour
+    width, height = Image.open(out).size
+    assert max(width, height) == 1000
+
+
+def test_render_map_file(tmp_path: Path) -> None:
+    """GIVEN a map_server map.yaml WHEN rendered THEN a PNG with the map's aspect ratio is written."""
+    from PIL import Image
+
+    out = tmp_path / "map.png"
+    assert main(["sim", "render", "--map", str(TEST_MAP_YAML), "--out", str(out)]) == 0
+    width, height = Image.open(out).size
+    assert 0.8 < width / height < 1.25
+
+
+def test_run_prints_a_json_summary_with_localization_and_jetson(capsys: pytest.CaptureFixture[str]) -> None:
+    """GIVEN the TurtleBot3 world WHEN run for 10 s with --json THEN the JSON holds the trajectory summary,
+    localization errors, and the virtual Jetson's rail powers when that package is present."""
+    assert main(["sim", "run", "--world", "turtlebot3", "--seconds", "10", "--json", "--seed", "3"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["world"] == "turtlebot3" and summary["seconds"] == 10
+    assert summary["steps"] == 1000
+    assert 0.5 < summary["distance_m"] < 3.0
+    assert summary["localization"]["position_error_max_m"] < 0.1
+    if importlib.util.find_spec("pnav_sim.jetson.model") is not None:
+        jetson = summary["jetson"]
+        assert set(jetson["rails_w"]) >= {"GPU", "CPU", "SOC", "VDDRQ", "SYS5V"}
+        assert jetson["power_w"] == pytest.approx(sum(jetson["rails_w"].values()), abs=0.01)
+
+
+def test_run_writes_a_valid_rerun_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """GIVEN --record FILE.rrd WHEN a 4 s run ends THEN the file exists and `rerun rrd verify` accepts it."""
+    out = tmp_path / "run.rrd"
+    assert (
+        main(["sim", "run", "--world", "turtlebot3", "--seconds", "4", "--json", "--record", str(out)]) == 0
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["recording"]["frames"] == 20
+    assert out.stat().st_size > 1000
+    env = {**os.environ, "XDG_CONFIG_HOME": str(tmp_path / "config"), "XDG_DATA_HOME": str(tmp_path / "data")}
+    verify = subprocess.run(
+        [str(RERUN), "rrd", "verify", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        check=False,
+    )
+    assert verify.returncode == 0, verify.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["sim", "run", "--world", "office", "--seconds", "5", "--particles", "100"], "--particles 100"),
+        (["sim", "run", "--world", "office", "--seconds", "-1"], "--seconds"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--record", "x.txt"], ".rrd"),
+        (["sim", "render", "--world", "office", "--out", "x.jpg"], ".png"),
+        (["sim", "render", "--map", "/no/such/map.yaml", "--out", "x.png"], "not found"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--profile", "nobody"], "profile nobody"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--people", "-1"], "people = -1"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--beams", "0"], "beams = 0"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """GIVEN a bad argument WHEN the command runs THEN it exits 2 with one line naming the problem and fix."""
+    assert main(argv) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("pnav sim: error:") and message in error
+    assert "\n" not in error and ";" in error
+
+
+def test_the_command_runs_as_a_program(tmp_path: Path) -> None:
+    """GIVEN the entry point WHEN `python -m pnav sim run` is called THEN it prints a text summary."""
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pnav",
+            "sim",
+            "run",
+            "--world",
+            "warehouse",
+            "--seconds",
+            "2",
+            "--profile",
+            "donkey",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("world warehouse (mecanum)")
