@@ -14,9 +14,11 @@ PDMS_BAUD ?= 1000000
 PORT ?=
 
 FW_MCU := -mmcu=atmega2560 -DF_CPU=16000000L -DARDUINO=10807 -DARDUINO_AVR_MEGA2560 -DARDUINO_ARCH_AVR
-FW_OPT := -Os -ffunction-sections -fdata-sections -flto -MMD -MP
+FW_OPT := -g -Os -ffunction-sections -fdata-sections -flto -MMD -MP
 FW_CORE_FLAGS := $(FW_MCU) $(FW_OPT) -DDECIMAL_DIG=__DECIMAL_DIG__ -I$(FW_CORE_SRC) -I$(FW_VARIANT)
-FW_APP_FLAGS := $(FW_CORE_FLAGS) -std=gnu++11 -fno-exceptions -fno-threadsafe-statics \
+# The board code is built for speed (-O2): at 1 kHz telemetry the frame encoder and CRC dominate the
+# loop, and flash is plentiful (the whole image is about a tenth of the 256 KiB).
+FW_APP_FLAGS := $(FW_CORE_FLAGS) -O2 -std=gnu++11 -fno-exceptions -fno-threadsafe-statics \
 	-Wall -Wextra -Werror -I$(FW_DIR)/lib/pdms_core/src -I$(FW_DIR)/lib/pnav_protocol \
 	-DPDMS_BAUD=$(PDMS_BAUD)UL
 
@@ -66,7 +68,7 @@ $(FW_OUT)/app/%.cpp.o: $(FW_DIR)/%.cpp $(FW_BUILD_ID_FILE)
 	avr-g++ $(FW_APP_FLAGS) -include $(FW_BUILD_ID_FILE) -c $< -o $@
 
 $(FW_ELF): $(FW_APP_OBJS) $(FW_OUT)/core.a
-	avr-gcc $(FW_MCU) -Os -flto -fuse-linker-plugin -Wl,--gc-sections -o $@ $(FW_APP_OBJS) $(FW_OUT)/core.a -lm
+	avr-gcc $(FW_MCU) -g -O2 -flto -fuse-linker-plugin -Wl,--gc-sections -o $@ $(FW_APP_OBJS) $(FW_OUT)/core.a -lm
 
 $(FW_HEX): $(FW_ELF)
 	avr-objcopy -O ihex -R .eeprom $< $@

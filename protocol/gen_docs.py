@@ -72,11 +72,7 @@ def _messages(model: Model) -> str:
     ]
     for m in model.messages:
         arrow = "host -> board" if m.direction == "host_to_board" else "board -> host"
-        size = (
-            f"{m.min_payload_bytes}..{m.max_payload_bytes}"
-            if m.masked_fields
-            else str(m.fixed_bytes)
-        )
+        size = f"{m.min_payload_bytes}..{m.max_payload_bytes}" if m.masked_fields else str(m.fixed_bytes)
         frame = (
             f"{m.min_payload_bytes + FRAME_OVERHEAD_BYTES}..{m.max_payload_bytes + FRAME_OVERHEAD_BYTES}"
             if m.masked_fields

@@ -315,7 +315,9 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
         values.update(overrides)
         return ref_frame(message, seq, values, model)
 
-    def raw_frame(name: str, seq: int, payload: bytes, version: int | None = None, extra: bool = True) -> bytes:
+    def raw_frame(
+        name: str, seq: int, payload: bytes, version: int | None = None, extra: bool = True
+    ) -> bytes:
         message = by_name[name]
         raw = ref_raw_frame(
             model.version if version is None else version,
@@ -338,11 +340,31 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
     cases: list[tuple[str, str, bytes, str | None]] = [
         ("empty_input", "No bytes at all.", b"", None),
         ("only_delimiters", "Delimiters alone are empty frames: ignored, not errors.", b"\0\0\0", None),
-        ("leading_delimiters", "0x00 before a frame (a sender resynchronising) changes nothing.", b"\0\0" + good, None),
+        (
+            "leading_delimiters",
+            "0x00 before a frame (a sender resynchronising) changes nothing.",
+            b"\0\0" + good,
+            None,
+        ),
         ("bad_crc", "Last CRC bit flipped.", _flip(telemetry, -1, 0) + good, "crc_errors"),
-        ("bit_flip_payload", "One payload bit flipped.", _flip(telemetry, HEADER_BYTES + 4, 3) + good, "crc_errors"),
-        ("bit_flip_version", "A bit of the version byte flipped: the CRC catches it.", _flip(good, 0, 1) + good, "crc_errors"),
-        ("bit_flip_id", "The id changed into another known id: CRC_EXTRA and CRC catch it.", _flip(good, 1, 0) + good, "crc_errors"),
+        (
+            "bit_flip_payload",
+            "One payload bit flipped.",
+            _flip(telemetry, HEADER_BYTES + 4, 3) + good,
+            "crc_errors",
+        ),
+        (
+            "bit_flip_version",
+            "A bit of the version byte flipped: the CRC catches it.",
+            _flip(good, 0, 1) + good,
+            "crc_errors",
+        ),
+        (
+            "bit_flip_id",
+            "The id changed into another known id: CRC_EXTRA and CRC catch it.",
+            _flip(good, 1, 0) + good,
+            "crc_errors",
+        ),
         (
             "crc_without_extra",
             "A peer that does not mix in CRC_EXTRA (another definition) is refused.",
@@ -361,16 +383,31 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
             telemetry[:30] + b"\0" + good,
             None,
         ),
-        ("short_frame", "Two bytes are less than header and CRC.", ref_cobs_encode(b"\x01\x46") + b"\0" + good, "short_frames"),
+        (
+            "short_frame",
+            "Two bytes are less than header and CRC.",
+            ref_cobs_encode(b"\x01\x46") + b"\0" + good,
+            "short_frames",
+        ),
         ("cobs_error", "A code byte points past the delimiter.", b"\x09\x01\x02\0" + good, "cobs_errors"),
-        ("overlong", "200 bytes without a delimiter: dropped up to the next 0x00.", bytes([0x55] * 200) + b"\0" + good, "overruns"),
+        (
+            "overlong",
+            "200 bytes without a delimiter: dropped up to the next 0x00.",
+            bytes([0x55] * 200) + b"\0" + good,
+            "overruns",
+        ),
         (
             "longest_not_overlong",
             "MAX_FRAME_BYTES - 1 encoded bytes is the longest frame: garbage of that length is a CRC/COBS error, not an overrun.",
             bytes([0x44] * (model.max_frame_bytes - 1)) + b"\0" + good,
             None,
         ),
-        ("one_past_longest", "MAX_FRAME_BYTES encoded bytes is an overrun.", bytes([0x44] * model.max_frame_bytes) + b"\0" + good, "overruns"),
+        (
+            "one_past_longest",
+            "MAX_FRAME_BYTES encoded bytes is an overrun.",
+            bytes([0x44] * model.max_frame_bytes) + b"\0" + good,
+            "overruns",
+        ),
         (
             "zero_inside",
             "A 0x00 inserted inside a frame splits it into two rejected pieces.",
@@ -383,8 +420,18 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
             ref_cobs_encode(ref_raw_frame(model.version, 0x7E, 1, b"\x01\x02", None)) + b"\0" + good,
             "unknown_ids",
         ),
-        ("wrong_version", "Protocol version + 1 with a valid CRC.", raw_frame("ACK", 5, payload("ACK"), version=model.version + 1) + good, "bad_version"),
-        ("garbage_between_frames", "Seeded random garbage between two delimiters.", good + garbage + b"\0" + frame("ACK", 11), None),
+        (
+            "wrong_version",
+            "Protocol version + 1 with a valid CRC.",
+            raw_frame("ACK", 5, payload("ACK"), version=model.version + 1) + good,
+            "bad_version",
+        ),
+        (
+            "garbage_between_frames",
+            "Seeded random garbage between two delimiters.",
+            good + garbage + b"\0" + frame("ACK", 11),
+            None,
+        ),
         (
             "garbage_glued_to_frame",
             "Garbage with no delimiter before a frame takes that frame with it; the next one is decoded.",
@@ -409,7 +456,12 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
             raw_frame("CLEAR_FAULTS", 8, payload("CLEAR_FAULTS", fault_mask=0x8000)) + good,
             "bad_payload",
         ),
-        ("bad_bool", "RELAY_INFO.active_low = 2.", raw_frame("RELAY_INFO", 9, payload("RELAY_INFO", active_low=2)) + good, "bad_payload"),
+        (
+            "bad_bool",
+            "RELAY_INFO.active_low = 2.",
+            raw_frame("RELAY_INFO", 9, payload("RELAY_INFO", active_low=2)) + good,
+            "bad_payload",
+        ),
         (
             "bad_text",
             "DEVICE_INFO.board_name with a control character.",
@@ -437,7 +489,10 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
         (
             "sequence_gap",
             "TELEMETRY seq 20, 21, 23: one gap board -> host; host frames have their own sequence.",
-            frame("TELEMETRY", 20) + frame("TELEMETRY", 21) + frame("HEARTBEAT", 200) + frame("TELEMETRY", 23)
+            frame("TELEMETRY", 20)
+            + frame("TELEMETRY", 21)
+            + frame("HEARTBEAT", 200)
+            + frame("TELEMETRY", 23)
             + frame("HEARTBEAT", 201),
             None,
         ),

@@ -20,7 +20,7 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from pdms_model import Model, load_model  # noqa: E402
+from pdms_model import Model, load_model
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFINITION = ROOT / "protocol" / "pdms.toml"
@@ -69,7 +69,9 @@ def outputs(model: Model) -> dict[Path, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--check", action="store_true", help="exit 1 if a generated file is stale")
     parser.add_argument("--definition", type=Path, default=DEFINITION)
     args = parser.parse_args(argv)

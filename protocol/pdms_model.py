@@ -399,7 +399,9 @@ def load_model(path: Path) -> Model:
         for f in masked:
             mask_field = next((g for g in fields if g.name == f.mask), None)
             if mask_field is None or mask_field.type != "u8" or mask_field.is_array:
-                raise _fail(f"{where}.{f.name}", f"mask {f.mask!r} must name a u8 scalar field of the message")
+                raise _fail(
+                    f"{where}.{f.name}", f"mask {f.mask!r} must name a u8 scalar field of the message"
+                )
             if f.count > 8 or f.count != masked[0].count or f.mask != masked[0].mask:
                 raise _fail(f"{where}.{f.name}", "masked arrays share one mask and one length <= 8")
             if fields.index(mask_field) > min(fields.index(g) for g in masked):

@@ -43,12 +43,14 @@ uint8_t reset_cause_bits() {
 }
 
 // ---- UART0: interrupt-driven rings; the Arduino HardwareSerial rings (64 bytes) are too small
-const uint16_t kTxRingBytes = 512;  // power of two: ~5 ms of telemetry at 1 Mbaud
-const uint8_t kRxRingBytes = 128;   // power of two
+// One-byte indices keep the per-byte interrupt short (it runs 100,000 times a second at 1 Mbaud) and
+// need no interrupt lock to read. 255 bytes queue ~2.5 ms of the line; the board never waits on it.
+const uint16_t kTxRingBytes = 256;
+const uint8_t kRxRingBytes = 128;  // power of two
 
 volatile uint8_t g_tx_ring[kTxRingBytes];
-volatile uint16_t g_tx_head = 0;  // written by the main loop
-volatile uint16_t g_tx_tail = 0;  // written by the UDRE interrupt
+volatile uint8_t g_tx_head = 0;  // written by the main loop
+volatile uint8_t g_tx_tail = 0;  // written by the UDRE interrupt
 volatile uint8_t g_rx_ring[kRxRingBytes];
 volatile uint8_t g_rx_head = 0;  // written by the RX interrupt
 volatile uint8_t g_rx_tail = 0;  // written by the main loop
@@ -70,18 +72,11 @@ class UartLink : public pdms::ByteStream {
     g_rx_tail = static_cast<uint8_t>((tail + 1) & (kRxRingBytes - 1));
     return byte;
   }
-  size_t tx_free_bytes() override {
-    uint16_t tail;
-    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { tail = g_tx_tail; }
-    return static_cast<uint16_t>((tail - g_tx_head - 1) & (kTxRingBytes - 1));
-  }
+  size_t tx_free_bytes() override { return static_cast<uint8_t>(g_tx_tail - g_tx_head - 1); }
   bool write_all(const uint8_t* data, size_t length) override {
     if (length > tx_free_bytes()) return false;
-    uint16_t head = g_tx_head;
-    for (size_t i = 0; i < length; i++) {
-      g_tx_ring[head] = data[i];
-      head = static_cast<uint16_t>((head + 1) & (kTxRingBytes - 1));
-    }
+    uint8_t head = g_tx_head;
+    for (size_t i = 0; i < length; i++) g_tx_ring[head++] = data[i];
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
       g_tx_head = head;
       UCSR0B |= _BV(UDRIE0);
@@ -96,11 +91,7 @@ class UartLink : public pdms::ByteStream {
     }
     return taken;
   }
-  bool tx_idle() {
-    uint16_t tail;
-    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { tail = g_tx_tail; }
-    return tail == g_tx_head && (UCSR0A & _BV(UDRE0));
-  }
+  bool tx_idle() { return g_tx_tail == g_tx_head && (UCSR0A & _BV(UDRE0)); }
 };
 
 // ---- ADC: one conversion at a time at prescaler 128 (125 kHz, full 10-bit accuracy), restarted from
@@ -187,13 +178,13 @@ ISR(USART0_RX_vect) {
 }
 
 ISR(USART0_UDRE_vect) {
-  uint16_t tail = g_tx_tail;
+  uint8_t tail = g_tx_tail;
   if (tail == g_tx_head) {
     UCSR0B &= static_cast<uint8_t>(~_BV(UDRIE0));
     return;
   }
   UDR0 = g_tx_ring[tail];
-  g_tx_tail = static_cast<uint16_t>((tail + 1) & (kTxRingBytes - 1));
+  g_tx_tail = static_cast<uint8_t>(tail + 1);
 }
 
 ISR(ADC_vect) {

@@ -119,6 +119,10 @@ struct harness {
 	int reset_by_command;
 	uint64_t resets;
 	int crashed;
+	/* injected main-loop hang: the patched flash address and its original instruction word */
+	int hang_active;
+	uint32_t hang_pc;
+	uint8_t hang_word[2];
 
 	/* interrupt accounting */
 	vector_hook_t hooks[MAX_VECTORS];
@@ -396,7 +400,13 @@ static void adc_trigger_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 		mv = aref_mv;
 	s->last_mv = mv;
 	s->conversions++;
-	avr_raise_irq(avr_io_getirq(h->avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + e.mux.src), (uint32_t)lround(mv));
+	/* The chip converts to floor(V * 1024 / Vref); simavr 1.6 computes floor(mV * 1023 / Vref) from whole
+	 * millivolts. Hand it the whole-mV value that lands on the chip's code. */
+	double code = floor(mv * 1024.0 / aref_mv);
+	if (code > 1023)
+		code = 1023;
+	avr_raise_irq(avr_io_getirq(h->avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + e.mux.src),
+	              (uint32_t)ceil(code * aref_mv / 1023.0));
 }
 
 /* ---------------------------------------------------------------- interrupts, sleep, reset */
@@ -470,6 +480,11 @@ static void apply_sim_settings(harness_t *h)
 static void after_reset(harness_t *h)
 {
 	h->reset_pending = 0;
+	if (h->hang_active) { /* the hang was a stuck program, not broken flash: a reset cures it */
+		h->avr->flash[h->hang_pc] = h->hang_word[0];
+		h->avr->flash[h->hang_pc + 1] = h->hang_word[1];
+		h->hang_active = 0;
+	}
 	apply_sim_settings(h);
 	if (h->reset_by_command)
 		h->avr->data[ADDR_MCUSR] = MCUSR_EXTRF;
@@ -486,8 +501,9 @@ static void check_pins(harness_t *h)
 		return;
 	h->last_porta = porta;
 	h->last_ddra = ddra;
-	emit(h, "ev pins t_us=%.4f cycle=%llu porta=0x%02x ddra=0x%02x", sim_us(h),
-	     (unsigned long long)h->avr->cycle, porta, ddra);
+	/* tx_bytes places the change in the board's output stream: bytes before it were written earlier. */
+	emit(h, "ev pins t_us=%.4f cycle=%llu porta=0x%02x ddra=0x%02x tx_bytes=%llu", sim_us(h),
+	     (unsigned long long)h->avr->cycle, porta, ddra, (unsigned long long)h->tx_bytes);
 }
 
 /* ---------------------------------------------------------------- EEPROM file */
@@ -671,6 +687,34 @@ static int parse_double(const char *text, double *out)
 		return -1;
 	*out = strtod(text, &end);
 	return (*end || end == text || !isfinite(*out)) ? -1 : 0;
+}
+
+/* Makes the main loop hang where it is (interrupts keep running), as a firmware bug that spins forever
+ * would: the instruction at the PC becomes `rjmp .-2` until the next reset. Only the watchdog gets out. */
+static void command_hang(harness_t *h)
+{
+	if (h->hang_active) {
+		emit(h, "err the main loop already hangs; reset first");
+		return;
+	}
+	int steps = 0;
+	while ((h->isr_depth > 0 || !h->avr->sreg[S_I]) && steps++ < 1000000) {
+		avr_run(h->avr);
+		if (h->reset_pending)
+			after_reset(h);
+		check_pins(h);
+	}
+	if (h->isr_depth > 0 || !h->avr->sreg[S_I]) {
+		emit(h, "err the CPU never left interrupt context within 1e6 instructions");
+		return;
+	}
+	h->hang_pc = h->avr->pc;
+	h->hang_word[0] = h->avr->flash[h->hang_pc];
+	h->hang_word[1] = h->avr->flash[h->hang_pc + 1];
+	h->avr->flash[h->hang_pc] = 0xFF; /* rjmp .-2 = 0xCFFF, little-endian */
+	h->avr->flash[h->hang_pc + 1] = 0xCF;
+	h->hang_active = 1;
+	emit(h, "ok t_us=%.4f pc=0x%05x", sim_us(h), h->hang_pc);
 }
 
 static void reply_stats(harness_t *h)
@@ -858,12 +902,14 @@ static void execute(harness_t *h, char *line)
 			emit(h, "err cannot write %s: %s", h->eeprom_path, strerror(errno));
 		else
 			emit(h, "ok path=%s", h->eeprom_path);
+	} else if (!strcmp(cmd, "hang")) {
+		command_hang(h);
 	} else if (!strcmp(cmd, "quit")) {
 		h->quit = 1;
 		emit(h, "ok");
 	} else {
-		emit(h, "err unknown command `%s`; commands: advance adc pins stats reset unplug plug fault realtime "
-		        "eeprom quit",
+		emit(h, "err unknown command `%s`; commands: advance adc pins stats reset hang unplug plug fault "
+		        "realtime eeprom quit",
 		     cmd);
 	}
 }

@@ -16,17 +16,16 @@ import queue
 import subprocess
 import tempfile
 import threading
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from pnav.errors import PnavError
 from pnav.profile import Profile, load_profile
-from pnav_hil.client import PtyClient
 from pnav_hil.paths import find_harness
 from pnav_sim.sensors import SensorModel, sensor_from_channel
 
@@ -34,6 +33,16 @@ ADC_CHANNELS = 8
 REPLY_TIMEOUT_S = 30.0
 # Lock-step runs at ~3.5x real time on these machines; allow a loaded 2-core box 0.1x before giving up.
 MIN_SPEED_FACTOR = 0.1
+
+
+class WireClient(Protocol):
+    """What advance_us needs of a pty client to keep a lock-step run deterministic (PtyClient, or the host
+    link's SerialTransport): counts of bytes written and received since it opened the port."""
+
+    @property
+    def bytes_written(self) -> int: ...
+
+    def wait_received(self, total: int, timeout_s: float = 10.0) -> bool: ...
 
 
 class HarnessError(PnavError):
@@ -45,6 +54,7 @@ class PinEvent:
     t_us: float
     porta: int
     ddra: int
+    tx_bytes: int  # bytes the UART had sent since the harness started, when the pins changed
 
 
 @dataclass(frozen=True)
@@ -148,6 +158,7 @@ class VirtualBoard:
         seed: int = 0,
         profile: Profile | str = "donkey",
         sensor_errors: bool = False,
+        sensor_models: Mapping[int, SensorModel] | None = None,
         harness: Path | str | None = None,
         on_event: Callable[[Event], None] | None = None,
     ) -> None:
@@ -175,6 +186,8 @@ class VirtualBoard:
         self.pty_path = ""
         self.now_us = 0.0
         self.pty_tx_bytes = 0  # written to the pty since the last plug
+        self.plugged = True
+        self._client_baseline: dict[int, int] = {}
         self.relays = [
             Relay(r.get_int("index", minimum=0, maximum=7), r.get_str("name"), r.get_bool("active_low", True))
             for r in self.profile.tables("relays")
@@ -186,6 +199,8 @@ class VirtualBoard:
             model = sensor_from_channel(table.data)
             if sensor_errors:
                 model = model.with_errors(rng)
+            if sensor_models and index in sensor_models:
+                model = sensor_models[index]
             quantity = "voltage" if model.kind == "divider" else "current"
             self._channels[index] = _Channel(index, table.get_str("rail"), model, quantity)
         nominal_v = {
@@ -276,6 +291,7 @@ class VirtualBoard:
                                 float(event.fields["t_us"]),
                                 int(event.fields["porta"], 16),
                                 int(event.fields["ddra"], 16),
+                                int(event.fields["tx_bytes"]),
                             )
                         )
                 if self._on_event is not None:
@@ -324,21 +340,27 @@ class VirtualBoard:
 
     # ------------------------------------------------------------------ time
 
-    def advance_us(self, duration_us: float, client: PtyClient | None = None) -> float:
+    def advance_us(self, duration_us: float, client: WireClient | None = None) -> float:
         """Runs exactly duration_us of simulated time (lock-step mode); returns the new simulated time.
 
         With a client, the harness first waits for every byte the client wrote, and this call returns
-        only when the client has received everything the board sent: the run is deterministic."""
+        only when the client has received everything the board sent: the run is deterministic. Bytes the
+        board sent before the client opened the port count as flushed by the open (pyserial does so)."""
         timeout_s = REPLY_TIMEOUT_S + duration_us * 1e-6 / MIN_SPEED_FACTOR
-        expect = f" {client.bytes_written}" if client is not None else ""
+        live = client is not None and self.plugged
+        expect = f" {client.bytes_written}" if live and client is not None else ""
         fields = self.command(f"advance {duration_us:.4f}{expect}", timeout_s=timeout_s)
         self.now_us = float(fields["t_us"])
+        if client is not None and id(client) not in self._client_baseline:
+            self._client_baseline[id(client)] = self.pty_tx_bytes
         self.pty_tx_bytes = int(fields["pty_tx"])
-        if client is not None and not client.wait_received(self.pty_tx_bytes, timeout_s=REPLY_TIMEOUT_S):
-            raise HarnessError(
-                f"the client got {client.bytes_received} of the {self.pty_tx_bytes} bytes the board sent",
-                "open the client before the first advance (and again after each plug)",
-            )
+        if live and client is not None:
+            expected = self.pty_tx_bytes - self._client_baseline[id(client)]
+            if not client.wait_received(expected, timeout_s=REPLY_TIMEOUT_S):
+                raise HarnessError(
+                    f"a client of {self.link_path} did not receive the {expected} bytes the board sent",
+                    "keep the client open and reading while simulated time advances",
+                )
         return self.now_us
 
     def advance_until(self, predicate: Callable[[], bool], limit_us: float, step_us: float = 1000.0) -> bool:
@@ -496,6 +518,11 @@ class VirtualBoard:
 
     # ------------------------------------------------------------------ faults and chip control
 
+    def hang_main_loop(self) -> int:
+        """The firmware's main loop stops where it is (interrupts still run) until the next reset, like a
+        bug that spins forever; only the watchdog can recover. Returns the flash address it hangs at."""
+        return int(self.command("hang")["pc"], 16)
+
     def reset(self) -> None:
         """Resets the chip like the Mega's DTR auto-reset (MCUSR shows an external reset)."""
         self.now_us = float(self.command("reset")["t_us"])
@@ -503,11 +530,14 @@ class VirtualBoard:
     def unplug(self) -> None:
         """The USB cable is pulled: the pty and its symlink disappear; board output is lost meanwhile."""
         self.command("unplug")
+        self.plugged = False
+        self._client_baseline.clear()
 
     def plug(self) -> str:
         """The cable is back: a new pty at the same link path. Returns the new pty's device path."""
         self.pty_path = self.command("plug")["pty"]
         self.pty_tx_bytes = 0
+        self.plugged = True
         return self.pty_path
 
     def wire_fault(self, direction: str, kind: str, ppm: float) -> None:

@@ -163,3 +163,26 @@ def test_every_frame_is_logged_to_blf_and_asc(drives: DrivesProcess, tmp_path: P
         assert {0x201, 0x202, 0x203, 0x204} <= ids
         assert {0x181, 0x182, 0x183, 0x184} <= ids
         assert 0x701 in ids
+
+
+def test_an_unplugged_adapter_is_a_motor_error(tmp_path: Path) -> None:
+    """GIVEN a controller running over a `pnav drives` adapter WHEN that process dies (the USB adapter is
+    unplugged) THEN the next control cycles raise a one-line MotorError naming the bus, not a python-can
+    exception."""
+    process = DrivesProcess(tmp_path)
+    controller = MotorController.from_profile(
+        load_profile("donkey"),
+        MonotonicClock(),
+        can=slcan_config(process.path),
+        bus_options={"sleep_after_open": 0},
+    )
+    controller.start()
+    try:
+        run_cycles(controller, 5, twist=Twist(0.1, 0.0, 0.0))
+        process.process.kill()
+        process.process.wait(timeout=10)
+        with pytest.raises(MotorError, match="CAN bus error") as caught:
+            run_cycles(controller, 50, twist=Twist(0.1, 0.0, 0.0))
+        assert "\n" not in str(caught.value)
+    finally:
+        controller.backend.close()

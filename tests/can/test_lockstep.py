@@ -95,9 +95,9 @@ def test_shutdown_leaves_every_drive_without_torque(
 
 
 def test_differential_base_with_a_vendor_eds_turns_and_integrates_yaw(tmp_path: Path) -> None:
-    """GIVEN the TurtleBot profile (differential, right drive mounted mirrored) and the host reading the drives'
-    dictionary from an EDS file WHEN it turns at 0.5 rad/s on the spot for 1 s of simulated time THEN the drives
-    turn in the same direction (mirror mount), odometry yaw is about 0.5 rad and x stays near zero."""
+    """GIVEN the TurtleBot profile (differential, right drive mounted mirrored) and the host reading the
+    drives' dictionary from an EDS file WHEN it turns at 0.5 rad/s on the spot for 1 s of simulated time
+    THEN both drives turn the same way (mirror mount), odometry yaw is about 0.5 rad and x stays near zero."""
     profile = load_profile("turtlebot_waffle")
     clock = LockstepClock()
     rig = VirtualDriveRig(profile, clock, with_adapter=False)

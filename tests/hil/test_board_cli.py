@@ -65,7 +65,7 @@ def test_lock_step_board_answers_on_its_pty(harness_path: Path, selftest_elf: Pa
         process.stdin.flush()
         read_reply(process)
         words = port.readline().split()
-        assert abs(int(words[1]) - 1500 * 1023 / 5000) <= 1  # the INA169 model adds 0.5 mV rms noise
+        assert abs(int(words[1]) - 1500 * 1024 / 5000) <= 1  # the INA169 model adds 0.5 mV rms noise
         port.close()
         out, err = process.communicate("stats\nquit\n", timeout=30)
         assert "ok t_us=" in out and "rx_bytes=4" in out

@@ -19,6 +19,11 @@ pytestmark = pytest.mark.hil
 BOOT_US = 20_000.0
 
 
+def adc_code(pin_mv: float) -> int:
+    """The ATmega's conversion with AVCC = 5 V: floor(V * 1024 / Vref), at most 1023 (datasheet 26.7)."""
+    return min(1023, int(pin_mv * 1024 / 5000))
+
+
 def ask(board: VirtualBoard, client: PtyClient, line: str, duration_us: float = 5_000.0) -> str:
     """Sends one command line to the self-test program and returns the lines it answered."""
     client.take()
@@ -59,7 +64,7 @@ def test_uart_bridge_carries_bytes_both_ways(board: VirtualBoard, client: PtyCli
 def test_adc_inputs_follow_constants_sines_and_sample_streams(board: VirtualBoard, client: PtyClient) -> None:
     """GIVEN constant millivolts on A0/A1, a sine on A2 and a sample stream on A3
     WHEN the program reads its free-running ADC
-    THEN each reading is mV * 1023 / 5000 (10-bit, AVCC reference) of the value at its conversion."""
+    THEN each reading is the chip's 10-bit code floor(mV * 1024 / 5000) of the value at its conversion."""
     board.set_adc_mv(0, 1000.0)
     board.set_adc_mv(1, 4999.0)
     board.set_adc_sine(2, 2500.0, 2000.0, 0.0, 90.0)  # frequency 0 Hz, phase 90 deg: constant 4500 mV
@@ -69,11 +74,11 @@ def test_adc_inputs_follow_constants_sines_and_sample_streams(board: VirtualBoar
     words = ask(board, client, "adc").split()
     assert words[0] == "adc"
     values = [int(w) for w in words[1:9]]
-    assert values[0] == 1000 * 1023 // 5000
-    assert values[1] == 4999 * 1023 // 5000
-    assert abs(values[2] - 4500 * 1023 // 5000) <= 1
-    assert values[3] == 3000 * 1023 // 5000
-    assert values[7] in (1022, 1023)
+    assert values[0] == adc_code(1000)
+    assert values[1] == adc_code(4999)
+    assert values[2] == adc_code(4500)
+    assert values[3] == adc_code(3000)
+    assert values[7] == 1023
     conversions = board.stats().conversions
     assert min(conversions) > 0
     assert max(conversions) - min(conversions) <= 1  # the ISR steps through all eight channels
@@ -88,8 +93,8 @@ def test_sample_stream_is_evaluated_at_conversion_time(board: VirtualBoard, clie
     before = int(ask(board, client, "adc", 3_000.0).split()[5])
     board.advance_us(10_000.0, client)
     after = int(ask(board, client, "adc", 3_000.0).split()[5])
-    assert before == 1000 * 1023 // 5000
-    assert after == 4000 * 1023 // 5000
+    assert before == adc_code(1000)
+    assert after == adc_code(4000)
 
 
 def test_noise_is_seeded_and_has_the_requested_spread(
@@ -109,7 +114,7 @@ def test_noise_is_seeded_and_has_the_requested_spread(
             series.append([int(ask(vb, c, "adc", 2_000.0).split()[6]) for _ in range(12)])
     assert series[0] == series[1]
     assert max(series[0]) - min(series[0]) >= 4  # 20 mV rms is ~4 LSB rms
-    assert abs(sum(series[0]) / len(series[0]) - 2500 * 1023 / 5000) < 8
+    assert abs(sum(series[0]) / len(series[0]) - 2500 * 1024 / 5000) < 8
 
 
 def test_pin_changes_are_reported_with_simulated_time(board: VirtualBoard, client: PtyClient) -> None:
@@ -215,8 +220,8 @@ def test_two_boards_run_side_by_side(harness_path: Path, selftest_elf: Path, tmp
         for vb, c, mv in ((b0, c0, 1000.0), (b1, c1, 3000.0)):
             vb.set_adc_mv(0, mv)
             vb.advance_us(BOOT_US, c)
-        assert int(ask(b0, c0, "adc").split()[1]) == 1000 * 1023 // 5000
-        assert int(ask(b1, c1, "adc").split()[1]) == 3000 * 1023 // 5000
+        assert int(ask(b0, c0, "adc").split()[1]) == adc_code(1000)
+        assert int(ask(b1, c1, "adc").split()[1]) == adc_code(3000)
 
 
 def test_wire_faults_drop_and_corrupt_bytes(board: VirtualBoard, client: PtyClient) -> None:

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 
 DEPLOY = Path(__file__).resolve().parents[2] / "host" / "deploy"
-UDEV_KEY = re.compile(r'^(?P<key>[A-Z_]+)(?:\{(?P<attr>[^}]+)\})?(?P<op>==|!=|\+=|-=|:=|=)"(?P<value>[^"]*)"$')
+UDEV_KEY = re.compile(
+    r'^(?P<key>[A-Z_]+)(?:\{(?P<attr>[^}]+)\})?(?P<op>==|!=|\+=|-=|:=|=)"(?P<value>[^"]*)"$'
+)
 UDEV_KEYS = {"SUBSYSTEM", "ATTRS", "KERNEL", "KERNELS", "SYMLINK", "GROUP", "MODE", "ENV", "TAG", "OWNER"}
 
 

@@ -54,7 +54,9 @@ def test_disabled_channel_and_duplicate_labels(tmp_path: Path) -> None:
 
 def test_unreadable_value_is_counted_not_invented(tmp_path: Path) -> None:
     """GIVEN a channel whose current file holds garbage WHEN read THEN that rail is absent and counted."""
-    device = hwmon_device(tmp_path, "hwmon1", "ina3221", {1: ("VDD_IN", 5000, 1000), 2: ("VDD_SOC", 5000, 200)})
+    device = hwmon_device(
+        tmp_path, "hwmon1", "ina3221", {1: ("VDD_IN", 5000, 1000), 2: ("VDD_SOC", 5000, 200)}
+    )
     (device / "curr2_input").write_text("garbage\n")
     source = Ina3221Source(tmp_path)
     power = source.read()

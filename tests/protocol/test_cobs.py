@@ -28,7 +28,10 @@ def test_fallback_rejects_what_the_extension_rejects() -> None:
     # GIVEN seeded random zero-free byte strings WHEN decoded THEN both accept or both reject
     rng = random.Random(8)
     for _ in range(3000):
-        junk = bytes(rng.randrange(1, 256) if rng.random() < 0.7 else rng.randrange(1, 8) for _ in range(rng.randrange(1, 80)))
+        junk = bytes(
+            rng.randrange(1, 256) if rng.random() < 0.7 else rng.randrange(1, 8)
+            for _ in range(rng.randrange(1, 80))
+        )
         try:
             want: bytes | None = cobs.cobs_decode(junk)
         except cobs.CobsError:

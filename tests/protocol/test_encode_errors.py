@@ -25,7 +25,10 @@ import pnav.protocol as proto
         (proto.ChannelInfo(rail_name="tab\there"), ["ChannelInfo.rail_name", "printable"]),
         (proto.ChannelInfo(rail_name="née"), ["ChannelInfo.rail_name", "ASCII"]),
         (proto.RelayInfo(active_low=2), ["RelayInfo.active_low", "bool"]),
-        (proto.Telemetry(channel_mask=1, mean_milli=(40000, 0, 0, 0, 0, 0, 0, 0)), ["Telemetry.mean_milli[0]", "-32768..32767"]),
+        (
+            proto.Telemetry(channel_mask=1, mean_milli=(40000, 0, 0, 0, 0, 0, 0, 0)),
+            ["Telemetry.mean_milli[0]", "-32768..32767"],
+        ),
         (proto.Telemetry(mean_milli=(1, 2)), ["Telemetry.mean_milli", "sequence of 8"]),
         (proto.Ack(request_id=1.5), ["Ack.request_id", "integer", "0..65535"]),  # type: ignore[arg-type]
         (proto.Ack(request_id=True), ["Ack.request_id", "integer"]),

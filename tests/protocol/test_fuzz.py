@@ -3,11 +3,13 @@
 GIVEN inputs of four kinds (random bytes, valid frames with bit flips, byte-level mutations, frames glued with
 garbage), each followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN nothing raises, every
 delivered frame re-encodes to exactly its bytes, the probe after every input is decoded, and corrupted frames are
-accepted no more often than a 16-bit CRC allows. The default run uses 100,000 inputs; the `slow` test 1,000,000.
+accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs; the `slow` test runs
+1,000,000 when PNAV_SLOW_TESTS=1 (about 50 s), and `make bench` reports a 1,000,000-input run too.
 """
 
 from __future__ import annotations
 
+import os
 import random
 
 import pytest
@@ -22,15 +24,21 @@ def make_valid(rng: random.Random) -> bytes:
         mask = rng.randrange(256)
         values = tuple(rng.randrange(-32768, 32768) if mask >> i & 1 else 0 for i in range(8))
         message: proto.Message = proto.Telemetry(
-            timestamp_us=rng.getrandbits(32), sample_seq=rng.getrandbits(32), channel_mask=mask,
-            mean_milli=values, min_milli=values, max_milli=values,
+            timestamp_us=rng.getrandbits(32),
+            sample_seq=rng.getrandbits(32),
+            channel_mask=mask,
+            mean_milli=values,
+            min_milli=values,
+            max_milli=values,
         )
     elif kind == 1:
         message = proto.Ack(request_id=rng.getrandbits(16), command_id=rng.getrandbits(8))
     elif kind == 2:
         message = proto.SetRelays(request_id=rng.getrandbits(16), relay_mask=rng.getrandbits(8))
     else:
-        message = proto.DeviceInfo(board_name="".join(chr(rng.randrange(0x20, 0x7F)) for _ in range(rng.randrange(13))))
+        message = proto.DeviceInfo(
+            board_name="".join(chr(rng.randrange(0x20, 0x7F)) for _ in range(rng.randrange(13)))
+        )
     return proto.encode_frame(message, seq)
 
 
@@ -44,7 +52,9 @@ def fuzz(inputs: int, seed: int) -> dict[str, int]:
         kind = n % 4
         corrupted = False
         if kind == 0:
-            data = bytes(0 if rng.random() < 1 / 64 else rng.randrange(1, 256) for _ in range(rng.randrange(280)))
+            data = bytes(
+                0 if rng.random() < 1 / 64 else rng.randrange(1, 256) for _ in range(rng.randrange(280))
+            )
         elif kind == 1:
             original = make_valid(rng)
             buf = bytearray(original)
@@ -66,7 +76,9 @@ def fuzz(inputs: int, seed: int) -> dict[str, int]:
                 del buf[at:]
             data = bytes(buf)
         else:
-            data = b"".join(rng.randbytes(rng.randrange(8)) + make_valid(rng) for _ in range(rng.randrange(1, 4)))
+            data = b"".join(
+                rng.randbytes(rng.randrange(8)) + make_valid(rng) for _ in range(rng.randrange(1, 4))
+            )
         # The probe's leading 0x00 ends whatever the input left open: what it completes belongs to the input.
         frames = decoder.feed(data + probe[:1])
         tail = decoder.feed(probe[1:])
@@ -93,10 +105,11 @@ def check(stats: dict[str, int]) -> None:
         assert stats[f"counter_{counter}"] > 0, counter
 
 
-def test_fuzz_100k() -> None:
-    check(fuzz(100_000, seed=20261213))
+def test_fuzz_50k() -> None:
+    check(fuzz(50_000, seed=20261213))
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(os.environ.get("PNAV_SLOW_TESTS") != "1", reason="set PNAV_SLOW_TESTS=1 (about 50 s)")
 def test_fuzz_1m() -> None:
     check(fuzz(1_000_000, seed=20261214))

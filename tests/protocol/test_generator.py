@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from pdms_testlib import MODEL, PROTOCOL_DIR, REPO_ROOT
 
 import pnav.protocol as proto
-from pdms_testlib import MODEL, PROTOCOL_DIR, REPO_ROOT
 
 GENERATE = PROTOCOL_DIR / "generate.py"
 
@@ -41,7 +41,7 @@ def test_a_changed_definition_makes_the_check_fail_and_names_the_files(tmp_path:
 
 def test_hash_and_crc_extra_follow_the_definition() -> None:
     # GIVEN the loaded definition THEN the generated Python carries its hash and per-message CRC_EXTRA
-    assert proto.DEFINITION_HASH == MODEL.definition_hash
+    assert MODEL.definition_hash == proto.DEFINITION_HASH
     assert {m.name: m.crc_extra for m in MODEL.messages} == {k.name: v for k, v in proto.CRC_EXTRA.items()}
     header = (REPO_ROOT / "firmware" / "lib" / "pnav_protocol" / "pdms_protocol.h").read_text()
     assert f"kDefinitionHash = 0x{MODEL.definition_hash:08X}UL" in header
@@ -50,15 +50,22 @@ def test_hash_and_crc_extra_follow_the_definition() -> None:
 @pytest.mark.parametrize(
     ("edit", "words"),
     [
-        (('id = 0x02', 'id = 0x01'), ["duplicate message id"]),
-        (('type = "u32" },\n]\n\n[[messages]]\nname = "SET_RELAYS"', 'type = "u33" },\n]\n\n[[messages]]\nname = "SET_RELAYS"'),
-         ["HEARTBEAT.host_uptime_ms", "unknown type 'u33'"]),
-        (('max_host_frame_bytes = 64', 'max_host_frame_bytes = 12'), ["largest host->board frame", "12"]),
-        (('min = 1, max = 64', 'min = 65, max = 64'), ["CONFIGURE_STREAM.averaging_samples", "min > max"]),
-        (('[protocol]', '[protocol]\nbogus = 1'), ["unknown key(s) bogus"]),
+        (("id = 0x02", "id = 0x01"), ["duplicate message id"]),
+        (
+            (
+                'type = "u32" },\n]\n\n[[messages]]\nname = "SET_RELAYS"',
+                'type = "u33" },\n]\n\n[[messages]]\nname = "SET_RELAYS"',
+            ),
+            ["HEARTBEAT.host_uptime_ms", "unknown type 'u33'"],
+        ),
+        (("max_host_frame_bytes = 64", "max_host_frame_bytes = 12"), ["largest host->board frame", "12"]),
+        (("min = 1, max = 64", "min = 65, max = 64"), ["CONFIGURE_STREAM.averaging_samples", "min > max"]),
+        (("[protocol]", "[protocol]\nbogus = 1"), ["unknown key(s) bogus"]),
     ],
 )
-def test_bad_definitions_are_refused_with_a_clear_error(tmp_path: Path, edit: tuple[str, str], words: list[str]) -> None:
+def test_bad_definitions_are_refused_with_a_clear_error(
+    tmp_path: Path, edit: tuple[str, str], words: list[str]
+) -> None:
     # GIVEN a definition with one mistake WHEN generated THEN exit 2 and a message naming the problem
     text = (PROTOCOL_DIR / "pdms.toml").read_text()
     assert edit[0] in text

@@ -11,9 +11,9 @@ from typing import Any
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pdms_testlib import MODEL, any_message, message_of
 
 import pnav.protocol as proto
-from pdms_testlib import MODEL, any_message, message_of
 
 seqs = st.integers(0, 255)
 

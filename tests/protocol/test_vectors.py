@@ -11,9 +11,9 @@ import json
 from typing import Any
 
 import pytest
+from pdms_testlib import MODEL, REPO_ROOT
 
 import pnav.protocol as proto
-from pdms_testlib import MODEL, REPO_ROOT
 
 VALID = json.loads((REPO_ROOT / "protocol" / "vectors" / "valid.json").read_text())
 INVALID = json.loads((REPO_ROOT / "protocol" / "vectors" / "invalid.json").read_text())

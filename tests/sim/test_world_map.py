@@ -109,3 +109,16 @@ def test_a_directory_means_its_map_yaml() -> None:
     assert layout.grid.occupied.shape == (384, 384)
     assert layout.name == "turtlebot3_world"
     assert math.isfinite(layout.start_pose[0])
+
+
+def test_the_shipped_map_is_the_attributed_copy() -> None:
+    """GIVEN the map shipped in the package and the test copy WHEN compared THEN the images are identical,
+    both carry the ROBOTIS attribution, and both load to the same grid."""
+    from pnav_sim.world.layouts import MAPS_DIR
+
+    shipped = MAPS_DIR / "turtlebot3_world.yaml"
+    assert (MAPS_DIR / "turtlebot3_world.pgm").read_bytes() == (TEST_MAP_YAML.parent / "map.pgm").read_bytes()
+    for source in (MAPS_DIR / "SOURCE.md", TEST_MAP_YAML.parent / "SOURCE.md"):
+        text = source.read_text()
+        assert "ROBOTIS" in text and "Apache-2.0" in text
+    assert np.array_equal(load_ros_map(shipped).occupied, load_ros_map(TEST_MAP_YAML).occupied)

@@ -32,7 +32,7 @@ def _open(path: str) -> IO[bytes]:
     if path == "-":
         return sys.stdin.buffer
     try:
-        return open(path, "rb")  # noqa: SIM115 - closed by run()
+        return open(path, "rb")
     except FileNotFoundError:
         raise PnavError(f"no such file {path!r}", "give a capture file path, or - to read stdin") from None
     except IsADirectoryError:

@@ -9,6 +9,7 @@ are consumed. Optionally every frame, sent and received, is logged with python-c
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import threading
 import time
@@ -60,6 +61,20 @@ class _LoggingNetwork(canopen.Network):  # type: ignore[misc]
             self._frame_logger.on_message_received(message)
 
 
+class _BusErrorListener(can.Listener):  # type: ignore[misc]
+    """Keeps the notifier's receive errors (adapter gone) for the control cycle to report."""
+
+    def __init__(self, backend: Cia402Backend) -> None:
+        self.backend = backend
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        self.backend.bus_error = exc
+        time.sleep(0.1)  # the notifier retries at once: do not spin on a dead adapter
+
+
 class Cia402Backend(MotorBackend):
     """Drives speaking CiA 402 on one CAN bus."""
 
@@ -85,6 +100,7 @@ class Cia402Backend(MotorBackend):
         self._links: dict[int, _DriveLink] = {}
         self._frame_logger: can.Listener | None = None
         self._network: canopen.Network | None = None
+        self.bus_error: Exception | None = None
 
     # -- start-up ---------------------------------------------------------------------------------------
 
@@ -94,6 +110,7 @@ class Cia402Backend(MotorBackend):
                 raise MotorError(f"CAN log {self.log_path} has an unknown format", "name it *.blf or *.asc")
             self._frame_logger = can.Logger(str(self.log_path))
         network = _LoggingNetwork(self._frame_logger)
+        network.listeners.append(_BusErrorListener(self))  # type: ignore[arg-type]
         if self._frame_logger is not None:
             network.listeners.append(self._frame_logger)  # type: ignore[arg-type]
         options = {"interface": self.can.interface, "channel": self.can.channel, **self.bus_options}
@@ -216,7 +233,14 @@ class Cia402Backend(MotorBackend):
         rpdo = link.node.rpdo[1]
         rpdo[od402.CONTROLWORD].raw = link.controlword
         rpdo[od402.TARGET_VELOCITY].raw = link.target_units
-        rpdo.transmit()
+        try:
+            rpdo.transmit()
+        except (can.CanError, OSError) as error:
+            raise MotorError(
+                f"CAN bus error sending to drive node {link.node_id} on {self.can.interface}"
+                f" {self.can.channel} ({error})",
+                "check the CAN adapter and cable; the drives stop by themselves when they hear nothing",
+            ) from error
 
     def _state(self, link: _DriveLink) -> str:
         with self._lock:
@@ -304,6 +328,11 @@ class Cia402Backend(MotorBackend):
         self._send(link)
 
     def readings(self) -> dict[int, DriveReading]:
+        if self.bus_error is not None:
+            raise MotorError(
+                f"CAN bus error receiving on {self.can.interface} {self.can.channel} ({self.bus_error})",
+                "check the CAN adapter and cable; the drives stop by themselves when they hear nothing",
+            )
         now_s = self.clock.now_s()
         result: dict[int, DriveReading] = {}
         with self._lock:
@@ -329,7 +358,9 @@ class Cia402Backend(MotorBackend):
     def close(self) -> None:
         network, self._network = self._network, None
         if network is not None:
-            network.disconnect()  # its notifier also stops (closes) the frame logger
+            # An adapter that is already gone cannot be told to close; its notifier still stops.
+            with contextlib.suppress(can.CanError, OSError):
+                network.disconnect()  # the notifier also stops (closes) the frame logger
         elif self._frame_logger is not None:
             self._frame_logger.stop()
         self._frame_logger = None

@@ -1700,7 +1700,7 @@ class Frame(NamedTuple):
 @dataclass(slots=True)
 class DecoderCounters:
     """What a FrameDecoder saw. A rejected frame increments exactly one error counter (checked in the order
-    cobs, short, overrun, unknown id, crc, version, payload) and adds its encoded length to bytes_skipped."""
+    overrun, cobs, short, unknown id, crc, version, payload) and adds its encoded length to bytes_skipped."""
 
     frames_ok: int = 0
     cobs_errors: int = 0

@@ -85,9 +85,13 @@ def cast_numpy(
     segments: FloatArray,
     circles: FloatArray,
     range_max_m: float,
+    *,
+    one_sided: bool = False,
 ) -> FloatArray:
     """Distance along each world-frame angle to the first segment (M, 4) or circle (C, 3: x, y, r);
-    +inf when nothing is within range_max_m."""
+    +inf when nothing is within range_max_m. With one_sided, segments are taken as oriented outlines
+    (solid on the left, as wall_segments makes them) and those facing away from the sensor are skipped:
+    from free space the first hit is always on a face turned towards the sensor."""
     ox, oy = origin
     dx = np.cos(angles_rad)[:, None]
     dy = np.sin(angles_rad)[:, None]
@@ -96,6 +100,8 @@ def cast_numpy(
         # Segments wholly beyond range cannot be hit: dropping them keeps the K x M arrays small.
         ax, ay, bx, by = segments.T
         near = _segment_distance(ox, oy, ax, ay, bx, by) <= range_max_m
+        if one_sided:
+            near &= (ox - ax) * (by - ay) - (oy - ay) * (bx - ax) > 0.0
         seg = segments[near]
         if seg.size:
             ax, ay, bx, by = (column[None, :] for column in seg.T)

@@ -173,12 +173,14 @@ def grid_rectangles(grid: OccupancyGrid) -> list[Rect]:
 
 
 def wall_segments(rects: Sequence[Rect], simplify_m: float = 0.0) -> FloatArray:
-    """The outline of the union of rectangles as segments (M, 4): x0, y0, x1, y1 in metres.
+    """The outline of the union of rectangles as segments (M, 4): x0, y0, x1, y1 in metres, oriented with
+    the solid on the left of a -> b (exteriors counter-clockwise, holes clockwise).
 
     With simplify_m > 0 the outline is simplified (Douglas-Peucker) so that the staircases of a grid's
     diagonal walls become single segments: the ray caster's cost grows with the segment count.
     """
     from shapely.geometry import MultiPolygon, Polygon, box
+    from shapely.geometry.polygon import orient
     from shapely.ops import unary_union
 
     if not rects:
@@ -188,7 +190,7 @@ def wall_segments(rects: Sequence[Rect], simplify_m: float = 0.0) -> FloatArray:
         union = union.simplify(simplify_m, preserve_topology=True)
     polygons: list[Polygon] = list(union.geoms) if isinstance(union, MultiPolygon) else [union]
     segments: list[tuple[float, float, float, float]] = []
-    for polygon in polygons:
+    for polygon in (orient(polygon, sign=1.0) for polygon in polygons):
         for ring in [polygon.exterior, *polygon.interiors]:
             coords = list(ring.coords)
             for (ax, ay), (bx, by) in itertools.pairwise(coords):

@@ -112,18 +112,24 @@ class _Person:
         self.body.angularVelocity = 0.0
 
     def _give_way(self, x: float, y: float, robot_xy: tuple[float, float], robot_radius_m: float) -> bool:
-        """People step to their right, slowly, when the robot is close ahead of them."""
+        """People step aside, slowly and away from the robot, when it is close ahead of them."""
         rx, ry = robot_xy[0] - x, robot_xy[1] - y
-        gap_m = math.hypot(rx, ry) - robot_radius_m - self.spec.radius_m
+        robot_distance_m = math.hypot(rx, ry)
+        gap_m = robot_distance_m - robot_radius_m - self.spec.radius_m
         tx, ty = self.target[0] - x, self.target[1] - y
         heading_norm = math.hypot(tx, ty)
-        if gap_m > GIVE_WAY_GAP_M or heading_norm < 1e-6:
+        if gap_m > GIVE_WAY_GAP_M or heading_norm < 1e-6 or robot_distance_m < 1e-6:
             return False
         ux, uy = tx / heading_norm, ty / heading_norm
         if rx * ux + ry * uy <= 0.0:  # the robot is behind: walk on
             return False
+        side_x, side_y = uy, -ux  # to the right, unless the robot is on that side
+        if side_x * rx + side_y * ry > 0.0:
+            side_x, side_y = -side_x, -side_y
+        away_x, away_y = side_x - rx / robot_distance_m, side_y - ry / robot_distance_m
+        norm = math.hypot(away_x, away_y)
         speed = 0.5 * self.spec.speed_m_s
-        self.body.linearVelocity = (speed * uy, -speed * ux)
+        self.body.linearVelocity = (speed * away_x / norm, speed * away_y / norm)
         self.body.angularVelocity = 0.0
         return True
 
@@ -306,7 +312,12 @@ class World:
         world_angles = angles + yaw
         if caster == "numpy":
             ranges = cast_numpy(
-                (x, y), world_angles, self.layout.segments, self.people_circles(), self.lidar.range_max_m
+                (x, y),
+                world_angles,
+                self.layout.segments,
+                self.people_circles(),
+                self.lidar.range_max_m,
+                one_sided=True,
             )
         elif caster == "box2d":
             ranges = cast_box2d(self.b2world, (x, y), world_angles, self.lidar.range_max_m, self.robot)

@@ -184,8 +184,10 @@ bool Board::poll() {
   now_us_ = clock_.now_us();
   uptime_rest_us_ += now_us_ - last_poll_us_;
   last_poll_us_ = now_us_;
-  uptime_ms_ += uptime_rest_us_ / 1000u;
-  uptime_rest_us_ %= 1000u;
+  while (uptime_rest_us_ >= 1000u) {  // usually once per iteration: cheaper than a 32-bit division
+    uptime_rest_us_ -= 1000u;
+    uptime_ms_++;
+  }
 
   for (uint16_t i = 0; i < kRxBytesPerPoll; i++) {
     int byte = link_.read_byte();
@@ -227,8 +229,11 @@ bool Board::poll() {
 
   if (telemetry_period_us_ != 0 && link_state() != LinkState::kWaiting && reached(now_us_, next_telemetry_us_)) {
     send_telemetry();
+    // A late iteration catches up on the next ones; only a long stall (a handshake burst) resyncs.
     next_telemetry_us_ += telemetry_period_us_;
-    if (reached(now_us_, next_telemetry_us_)) next_telemetry_us_ = now_us_ + telemetry_period_us_;
+    if (reached(now_us_, next_telemetry_us_ + kTelemetryCatchUpPeriods * telemetry_period_us_)) {
+      next_telemetry_us_ = now_us_ + telemetry_period_us_;
+    }
   }
   if (reached(now_us_, next_status_us_)) {
     send_status();
@@ -633,11 +638,15 @@ void Board::send_telemetry() {
   uint16_t fewest = 0xFFFF;
   for (uint8_t i = 0; i < kChannelCount; i++) {
     ChannelWindow window = decimator_.take(i);
-    if (window.count != 0) {
+    if (window.count != 0 && (t.channel_mask & (1u << i))) {
       const ChannelConverter& converter = converters_[i];
       last_mean_[i] = saturate_i16(converter.from_q4(static_cast<int32_t>(mean_q4(window))));
-      last_min_[i] = saturate_i16(converter.from_count(window.min_count));
-      last_max_[i] = saturate_i16(converter.from_count(window.max_count));
+      if (window.min_count == window.max_count) {  // one sample, or a flat window: one conversion
+        last_min_[i] = last_max_[i] = last_mean_[i];
+      } else {
+        last_min_[i] = saturate_i16(converter.from_count(window.min_count));
+        last_max_[i] = saturate_i16(converter.from_count(window.max_count));
+      }
     }
     if ((t.channel_mask & (1u << i)) && window.count < fewest) fewest = window.count;
     t.mean_milli[i] = last_mean_[i];

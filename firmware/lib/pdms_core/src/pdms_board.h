@@ -34,8 +34,9 @@ struct BoardCounters {
 class Board {
  public:
   static const uint16_t kRxBytesPerPoll = 64;  // bounds one iteration; the UART ring holds the rest
-  static const uint16_t kTelemetryReserveBytes = 96;  // queue space kept free for replies and faults
+  static const uint16_t kTelemetryReserveBytes = 64;  // queue space kept free for replies and faults
   static const uint8_t kRememberedRequests = 4;
+  static const uint8_t kTelemetryCatchUpPeriods = 8;
 
   Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& eeprom, System& system,
         SampleRing& samples, const FirmwareIdentity& identity);

@@ -9,7 +9,13 @@ uint16_t SampleRing::take_overruns() {
 }
 
 uint32_t mean_q4(const ChannelWindow& window) {
-  if (window.count == 0) return 0;
+  uint16_t count = window.count;
+  if (count == 0) return 0;
+  if ((count & (count - 1)) == 0) {  // 1, 2, 4, ... 64 samples: a shift, no division
+    uint8_t shift = 0;
+    while ((1u << shift) < count) shift++;
+    return ((window.sum << 4) + (count >> 1)) >> shift;
+  }
   // A 16-bit division is several times cheaper than a 32-bit one on the AVR; short windows fit it.
   if (window.sum <= 0x0FF0u && window.count <= 0xFF) {
     uint16_t numerator = static_cast<uint16_t>((window.sum << 4) + (window.count >> 1));
@@ -41,12 +47,20 @@ void Decimator::reset() {
 
 void Decimator::add(uint8_t channel, uint16_t raw_count) {
   if (channel >= kChannelCount) return;
+  total_samples_++;
+  if (averaging_ == 1) {  // every conversion is a block of its own: skip the accumulate-and-copy
+    ChannelWindow& complete = complete_[channel];
+    complete.sum = raw_count;
+    complete.count = 1;
+    complete.min_count = complete.max_count = raw_count;
+    complete_mask_ |= static_cast<uint8_t>(1u << channel);
+    return;
+  }
   ChannelWindow& block = block_[channel];
   block.sum += raw_count;
   block.count++;
   if (raw_count < block.min_count) block.min_count = raw_count;
   if (raw_count > block.max_count) block.max_count = raw_count;
-  total_samples_++;
   if (block.count >= averaging_) {
     complete_[channel] = block;
     complete_mask_ |= static_cast<uint8_t>(1u << channel);

@@ -1,0 +1,179 @@
+"""PDMS decoder throughput (Python and native C++) on a recorded telemetry stream, beside the board's maximum rate.
+
+The stream is what the board sends at its maximum rate: TELEMETRY with all 8 channels at 1 kHz plus STATUS at
+1 Hz, 20 s of it, written once to build/bench/pdms_telemetry_stream.bin (seeded, so every run decodes the same
+bytes). The Python decoder is fed in 4096-byte reads (as the host's serial reader does) and in 64-byte reads
+(one USB full-speed packet); the C++ decoder one byte at a time (as the firmware does). Also: the 1,000,000-input
+Python fuzz run (tests/protocol/test_fuzz.py) with its pass/fail.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+BUILD = REPO_ROOT / "build"
+STREAM_PATH = BUILD / "bench" / "pdms_telemetry_stream.bin"
+NATIVE = BUILD / "native"
+BENCH_BINARY = NATIVE / "protocol" / "tests" / "pdms_bench"
+BOARD_MAX_TELEMETRY_HZ = 1000
+STREAM_SECONDS = 20
+
+
+def record_stream() -> bytes:
+    import pnav.protocol as proto
+
+    rng = random.Random(2026)
+    out = bytearray()
+    seq = 0
+    for window in range(BOARD_MAX_TELEMETRY_HZ * STREAM_SECONDS):
+        means = tuple(rng.randrange(-2000, 20000) for _ in range(8))
+        message: proto.Message = proto.Telemetry(
+            timestamp_us=(window * 1000) & 0xFFFFFFFF,
+            sample_seq=window,
+            window_samples=1,
+            relay_state=0x0F,
+            channel_mask=0xFF,
+            mean_milli=means,
+            min_milli=tuple(m - rng.randrange(100) for m in means),
+            max_milli=tuple(m + rng.randrange(100) for m in means),
+        )
+        out += proto.encode_frame(message, seq)
+        seq = (seq + 1) & 0xFF
+        if window % BOARD_MAX_TELEMETRY_HZ == 0:
+            status = proto.Status(uptime_ms=window, link_state=proto.LinkState.CONNECTED, free_ram_bytes=3000)
+            out += proto.encode_frame(status, seq)
+            seq = (seq + 1) & 0xFF
+    return bytes(out)
+
+
+def stream() -> bytes:
+    if STREAM_PATH.exists():
+        return STREAM_PATH.read_bytes()
+    data = record_stream()
+    STREAM_PATH.parent.mkdir(parents=True, exist_ok=True)
+    STREAM_PATH.write_bytes(data)
+    return data
+
+
+def python_decode(data: bytes, chunk: int, repeats: int) -> tuple[float, int]:
+    from pnav.protocol import FrameDecoder
+
+    best_s = float("inf")
+    frames = 0
+    for _ in range(repeats):
+        decoder = FrameDecoder()
+        started = time.perf_counter()
+        frames = 0
+        for pos in range(0, len(data), chunk):
+            frames += len(decoder.feed(data[pos : pos + chunk]))
+        best_s = min(best_s, time.perf_counter() - started)
+        assert decoder.counters.rejected == 0
+    return best_s, frames
+
+
+def python_encode(count: int) -> float:
+    import pnav.protocol as proto
+
+    message = proto.Telemetry(
+        channel_mask=0xFF, mean_milli=(1000,) * 8, min_milli=(900,) * 8, max_milli=(1100,) * 8
+    )
+    started = time.perf_counter()
+    for seq in range(count):
+        proto.encode_frame(message, seq & 0xFF)
+    return count / (time.perf_counter() - started)
+
+
+def native_binary() -> Path | None:
+    if not BENCH_BINARY.exists():
+        configure = [
+            "cmake",
+            "-S",
+            str(REPO_ROOT),
+            "-B",
+            str(NATIVE),
+            "-G",
+            "Ninja",
+            "-DCMAKE_BUILD_TYPE=RelWithDebInfo",
+        ]
+        build = ["cmake", "--build", str(NATIVE), "--target", "pdms_bench"]
+        for command in (configure, build):
+            result = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+            if result.returncode != 0:
+                print(f"bench_protocol: {' '.join(command)} failed: {result.stderr[-500:]}", file=sys.stderr)
+                return None
+    return BENCH_BINARY
+
+
+def run() -> list[dict[str, Any]]:
+    data = stream()
+    frames_per_s_needed = BOARD_MAX_TELEMETRY_HZ * 50
+    results: list[dict[str, Any]] = [
+        {
+            "name": "board max telemetry rate",
+            "value": BOARD_MAX_TELEMETRY_HZ,
+            "unit": "frames/s",
+            "note": f"8 channels; recorded stream {len(data):,} bytes = {STREAM_SECONDS} s at that rate",
+        }
+    ]
+    for chunk in (4096, 64):
+        seconds, frames = python_decode(data, chunk, repeats=3)
+        rate = frames / seconds
+        results.append(
+            {
+                "name": f"python decode ({chunk} B reads)",
+                "value": rate,
+                "unit": "frames/s",
+                "target": f">= {frames_per_s_needed:,}",
+                "note": f"{len(data) / seconds / 1e6:.1f} MB/s, {rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max, one core",
+            }
+        )
+    results.append({"name": "python encode telemetry", "value": python_encode(50_000), "unit": "frames/s"})
+    binary = native_binary()
+    if binary is not None:
+        out = subprocess.run(
+            [str(binary), str(STREAM_PATH), "20"], capture_output=True, text=True, timeout=300
+        )
+        figures = json.loads(out.stdout)
+        rate = figures["frames"] / figures["seconds"]
+        results.append(
+            {
+                "name": "c++ decode (byte at a time)",
+                "value": rate,
+                "unit": "frames/s",
+                "note": f"{figures['bytes'] / figures['seconds'] / 1e6:.1f} MB/s, "
+                f"{rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max (native -O2, decode of each TELEMETRY included)",
+            }
+        )
+    sys.path.insert(0, str(REPO_ROOT / "tests" / "protocol"))
+    import test_fuzz
+
+    started = time.perf_counter()
+    stats = test_fuzz.fuzz(1_000_000, seed=20261214)
+    elapsed_s = time.perf_counter() - started
+    try:
+        test_fuzz.check(stats)
+        verdict = "pass"
+    except AssertionError:
+        verdict = "FAIL"
+    results.append(
+        {
+            "name": "python fuzz 1M inputs",
+            "value": 1_000_000 / elapsed_s,
+            "unit": "inputs/s",
+            "note": f"{verdict}: noncanonical={stats['noncanonical']} resync_failures={stats['resync_failures']} "
+            f"corrupted accepted {stats['flipped_accepted']}/{stats['flipped']}",
+        }
+    )
+    return results
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(row)

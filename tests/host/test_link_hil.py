@@ -1,0 +1,301 @@
+"""The board link against the REAL firmware (build/firmware/pdms.elf) in simavr behind a pty, through
+pnav_hil.VirtualBoard, in lock-step: the Board's clock advances the simulated board, and each advance
+waits until the host's port holds every byte the board sent, so runs are deterministic."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rosbags.highlevel import AnyReader
+
+from pnav import protocol as wire
+from pnav.board_profile import BoardProfile, load_board_profile
+from pnav.errors import PnavError
+from pnav.link.board import Board, HashMismatchError
+from pnav.link.core import LinkState
+
+pytestmark = pytest.mark.hil
+
+# The board's error (issue 3): +-2 % of reading, and at least a few ADC LSBs at the low end
+# (ACS712-05B: 26.4 mA per LSB, INA169 on 1 V/A: 4.9 mA per LSB), noise included.
+READING_ERROR = 0.02
+LOW_END_MA = {"acs712_05b": 3 * 26.4, "ina169": 3 * 4.9}
+
+
+def _unavailable(reason: str) -> None:
+    if os.environ.get("CI"):
+        pytest.fail(reason, pytrace=False)
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def artefacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The harness and a private copy of the firmware (a rebuild meanwhile does not pull it away)."""
+    from pnav_hil.paths import default_firmware, find_harness
+
+    try:
+        harness = find_harness()
+    except PnavError as error:
+        _unavailable(f"HIL harness not built: {error} (make test-prereqs builds it)")
+    source = Path(os.environ.get("PNAV_FIRMWARE_ELF", default_firmware()))
+    copy = tmp_path_factory.mktemp("firmware") / "pdms.elf"
+    deadline = time.monotonic() + 30.0
+    while True:
+        try:
+            before = source.stat()
+            if time.time() - before.st_mtime > 1.0:
+                shutil.copyfile(source, copy)
+                if source.stat().st_mtime == before.st_mtime and copy.read_bytes()[:4] == b"\x7fELF":
+                    break
+        except OSError:
+            pass
+        if time.monotonic() > deadline:
+            _unavailable(f"no stable firmware at {source} (make firmware builds it)")
+        time.sleep(0.2)
+    return harness, copy
+
+
+class _Client:
+    """The host's transport as the harness's lock-step client. Bytes the board sent before the port was
+    (re)opened were flushed by the open, so only later ones are waited for."""
+
+    def __init__(self, transport: Any, base_rx: int) -> None:
+        self.transport = transport
+        self.base_rx = base_rx
+
+    @property
+    def bytes_written(self) -> int:
+        return int(self.transport.bytes_written)
+
+    @property
+    def bytes_received(self) -> int:
+        return int(self.transport.bytes_received)
+
+    def wait_received(self, total: int, timeout_s: float = 10.0) -> bool:
+        return bool(self.transport.wait_received(total - self.base_rx, timeout_s))
+
+
+class LockstepClock:
+    """Time is the simulated board's; sleeping runs the board for that long in lock-step."""
+
+    def __init__(self, virtual: Any) -> None:
+        self.virtual = virtual
+        self.board: Board | None = None
+        self._client: _Client | None = None
+
+    def now_s(self) -> float:
+        return float(self.virtual.now_us) / 1e6
+
+    def sleep_s(self, duration_s: float) -> None:
+        transport = None if self.board is None else self.board.transport
+        if transport is None:
+            self._client = None
+        elif self._client is None or self._client.transport is not transport:
+            self._client = _Client(transport, self.virtual.pty_tx_bytes)
+        self.virtual.advance_us(max(duration_s, 1e-6) * 1e6, client=self._client)
+
+
+@pytest.fixture
+def profile() -> BoardProfile:
+    return load_board_profile("donkey")
+
+
+@pytest.fixture
+def virtual(tmp_path: Path, artefacts: tuple[Path, Path]) -> Iterator[Any]:
+    from pnav_hil.board import VirtualBoard
+
+    harness, firmware = artefacts
+    with VirtualBoard(firmware, tmp_path / "pdms0", harness=harness, eeprom_path=tmp_path / "eeprom.bin") as board:
+        yield board
+
+
+def connected_board(virtual: Any, profile: BoardProfile) -> Board:
+    clock = LockstepClock(virtual)
+    board = Board(str(virtual.link_path), profile, clock, poll_s=0.002)
+    clock.board = board
+    board.connect(timeout_s=5.0)
+    return board
+
+
+INJECTED_A = {"motor_24v": 2.0, "input_12v": 3.0, "hub_5v": 1.2, "compute_19v5": 1.5}
+
+
+def test_snapshot_matches_injected_currents(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN rail currents injected into the real firmware's ADC through the sensor models
+    WHEN the host connects and takes a monitor snapshot THEN each rail's current is within the board's
+    error of the injected value, and W is current times the measured bus voltage."""
+    for rail, amps in INJECTED_A.items():
+        virtual.set_rail_current(rail, amps)
+    with connected_board(virtual, profile) as board:
+        assert board.profile_mismatches() == []
+        board.run_for(0.5)
+        snapshot = board.snapshot()
+    rails = snapshot["power"]["rails"]
+    for channel in profile.channels:
+        if not channel.measures_current:
+            continue
+        expected_ma = INJECTED_A[channel.rail] * 1000
+        tolerance_ma = max(READING_ERROR * expected_ma, LOW_END_MA[channel.sensor])
+        assert rails[channel.rail]["current_ma"] == pytest.approx(expected_ma, abs=tolerance_ma), channel.rail
+    motor = rails["motor_24v"]
+    assert motor["voltage_source"] == "measured" and motor["voltage_mv"] == pytest.approx(24000, rel=0.02)
+    assert motor["power_w"] == pytest.approx(motor["current_ma"] * motor["voltage_mv"] / 1e6)
+    assert snapshot["link"]["telemetry_lost"] == 0
+
+
+def test_energy_over_constant_load_within_one_percent(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN a constant 2 A on the 24 V motor rail WHEN metered for 5 s of device time
+    THEN the energy matches I*V*t of the injected load within 1 %."""
+    virtual.set_rail_current("motor_24v", 2.0)
+    with connected_board(virtual, profile) as board:
+        board.run_for(0.3)
+        first = board.meter.snapshot(board.clock.now_s())
+        board.run_for(5.0)
+        last = board.meter.snapshot(board.clock.now_s())
+    assert first.last_timestamp_us is not None and last.last_timestamp_us is not None
+    elapsed_h = (last.last_timestamp_us - first.last_timestamp_us) / 3.6e9
+    measured_wh = last.rails["motor_24v"].energy_wh - first.rails["motor_24v"].energy_wh
+    assert elapsed_h > 4.9 / 3600
+    assert measured_wh == pytest.approx(2.0 * 24.0 * elapsed_h, rel=0.01)
+
+
+def test_reconnect_after_unplug(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN a connected board WHEN the USB cable is pulled for 0.5 s and replugged
+    THEN the host reconnects with backoff, handshakes again and the stream resumes."""
+    with connected_board(virtual, profile) as board:
+        board.run_for(0.2)
+        virtual.unplug()
+        board.run_for(0.5)
+        assert board.core.state is LinkState.DISCONNECTED
+        virtual.plug()
+        assert board.wait_until(lambda: board.core.connected, 5.0)
+        before = board.meter.samples
+        board.run_for(0.5)
+        assert board.meter.samples >= before + 40
+        assert board.core.counters.reconnects == 1
+
+
+def test_reconnect_after_board_reset(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN a board streaming at 50 Hz (the host's setting) WHEN the chip resets (DTR-like)
+    THEN the host sees the reset, handshakes again and re-applies 50 Hz."""
+    with connected_board(virtual, profile) as board:
+        board.configure_stream(50, 4, profile.channel_mask)
+        board.run_for(0.2)
+        virtual.reset()
+        assert board.wait_until(lambda: board.core.counters.board_resets >= 1 and board.core.connected, 5.0)
+        before = board.meter.samples
+        board.run_for(1.0)
+        assert 45 <= board.meter.samples - before <= 55
+
+
+def test_other_definition_hash_is_refused(virtual: Any, profile: BoardProfile, monkeypatch: Any) -> None:
+    """GIVEN a host built from another protocol definition (its hash differs from the firmware's)
+    WHEN it connects THEN the real firmware refuses it and the error prints both hashes and the fix."""
+    monkeypatch.setattr(wire, "DEFINITION_HASH", wire.DEFINITION_HASH ^ 0x00FF00FF)
+    clock = LockstepClock(virtual)
+    board = Board(str(virtual.link_path), profile, clock)
+    clock.board = board
+    with board, pytest.raises(HashMismatchError) as caught:
+        board.connect(timeout_s=5.0)
+    message = str(caught.value)
+    assert f"0x{wire.DEFINITION_HASH ^ 0x00FF00FF:08X}" in message and f"0x{wire.DEFINITION_HASH:08X}" in message
+    assert board.core.state is LinkState.REFUSED and "flash" in message
+
+
+def test_retried_command_is_not_executed_twice(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN a CALIBRATE_ZERO at 0 A whose ACK is lost on the wire, and then 1 A on the rail
+    WHEN the host resends it (same request id) THEN the board only answers again: the zero is still
+    the 0 A one, so the rail reads about 1 A (a second execution would have zeroed it at 1 A)."""
+    virtual.set_rail_current("input_12v", 0.0)
+    with connected_board(virtual, profile) as board:
+        board.run_for(0.2)
+        command = board.core.submit(
+            lambda rid: wire.CalibrateZero(request_id=rid, channel_mask=0b10, sample_count=64),
+            "CALIBRATE_ZERO",
+        )
+        board.poll()
+        virtual.wire_fault("tx", "drop", 1_000_000)
+        board.run_for(0.05)
+        virtual.clear_wire_faults()
+        virtual.set_rail_current("input_12v", 1.0)
+        assert board.wait_until(lambda: command.done, 3.0)
+        assert command.ok and command.attempts >= 2
+        assert board.core.counters.command_retries >= 1
+        board.run_for(0.3)
+        current_ma = board.meter.snapshot(board.clock.now_s()).rails["input_12v"].current_ma
+    assert current_ma is not None and current_ma == pytest.approx(1000, abs=80)
+
+
+def test_relay_command_moves_the_pin(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN the motors relay off WHEN the host switches it on by name THEN the board's pin changes and
+    the telemetry relay bits report it."""
+    with connected_board(virtual, profile) as board:
+        board.set_relay("motors", True)
+        board.run_for(0.05)
+        assert virtual.relay_states()["motors"] is True
+        assert board.relay_states()["motors"] is True
+
+
+def run_pnav(*args: str, timeout_s: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "pnav", *args], capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+
+
+@pytest.fixture
+def realtime_virtual(tmp_path: Path, artefacts: tuple[Path, Path]) -> Iterator[Any]:
+    from pnav_hil.board import VirtualBoard
+
+    harness, firmware = artefacts
+    with VirtualBoard(firmware, tmp_path / "pdms0", harness=harness, realtime=True) as board:
+        yield board
+
+
+def test_cli_monitor_once_json_on_the_virtual_board(realtime_virtual: Any) -> None:
+    """GIVEN the virtual board in real time with 3 A on the 12 V input WHEN `pnav monitor --once --json`
+    THEN the snapshot shows it within the board's error, with the relays and link counters."""
+    realtime_virtual.set_rail_current("input_12v", 3.0)
+    result = run_pnav("monitor", "--port", str(realtime_virtual.link_path), "--once", "--json")
+    assert result.returncode == 0, result.stderr
+    snapshot = json.loads(result.stdout)
+    assert snapshot["power"]["rails"]["input_12v"]["current_ma"] == pytest.approx(3000, abs=0.02 * 3000)
+    assert snapshot["relays"]["lidar"] is True and snapshot["link"]["frames_ok"] > 10
+
+
+def test_cli_record_closes_cleanly_on_sigterm(realtime_virtual: Any, tmp_path: Path) -> None:
+    """GIVEN `pnav record` on the virtual board WHEN it gets SIGTERM THEN it exits 0, the bag has its
+    full MCAP summary and opens with AnyReader with every topic, and the rrd exists."""
+    bag = tmp_path / "bag"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pnav", "record", "--port", str(realtime_virtual.link_path), "--out", str(bag),
+         "--rrd", str(tmp_path / "run.rrd")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "XDG_CONFIG_HOME": str(tmp_path / "cfg"), "XDG_DATA_HOME": str(tmp_path / "data")},
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (bag / "metadata.yaml").exists():
+        time.sleep(0.1)
+    time.sleep(2.0)
+    process.send_signal(signal.SIGTERM)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 0, stderr
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["telemetry_windows"] > 50
+    mcap = (bag / "bag.mcap").read_bytes()
+    assert mcap.endswith(b"\x89MCAP0\r\n") and mcap[-28:-20] != bytes(8)  # footer points at a summary
+    with AnyReader([bag]) as reader:
+        topics = {c.topic: c.msgcount for c in reader.connections}
+    assert topics["/pdms/power"] == summary["telemetry_windows"] and topics["/pdms/link"] >= 1
+    assert (tmp_path / "run.rrd").stat().st_size > 0
