@@ -51,27 +51,33 @@ FORCE_FW_BUILD_ID:
 
 $(FW_OUT)/core/%.c.o: $(FW_CORE_SRC)/%.c
 	@mkdir -p $(@D)
-	avr-gcc $(FW_CORE_FLAGS) -std=gnu11 -c $< -o $@
+	@echo "  AVR-CC   $<"
+	@avr-gcc $(FW_CORE_FLAGS) -std=gnu11 -c $< -o $@
 $(FW_OUT)/core/%.cpp.o: $(FW_CORE_SRC)/%.cpp
 	@mkdir -p $(@D)
-	avr-g++ $(FW_CORE_FLAGS) -std=gnu++11 -fno-exceptions -fno-threadsafe-statics -c $< -o $@
+	@echo "  AVR-CXX  $<"
+	@avr-g++ $(FW_CORE_FLAGS) -std=gnu++11 -fno-exceptions -fno-threadsafe-statics -c $< -o $@
 $(FW_OUT)/core/%.S.o: $(FW_CORE_SRC)/%.S
 	@mkdir -p $(@D)
-	avr-gcc $(FW_CORE_FLAGS) -x assembler-with-cpp -c $< -o $@
+	@echo "  AVR-AS   $<"
+	@avr-gcc $(FW_CORE_FLAGS) -x assembler-with-cpp -c $< -o $@
 # With -flto the archive must carry the LTO plugin's symbol index: avr-gcc-ar, not avr-ar.
 $(FW_OUT)/core.a: $(FW_CORE_OBJS)
 	@rm -f $@
-	avr-gcc-ar rcs $@ $^
+	@echo "  AVR-AR   $@"
+	@avr-gcc-ar rcs $@ $^
 
 $(FW_OUT)/app/%.cpp.o: $(FW_DIR)/%.cpp $(FW_BUILD_ID_FILE)
 	@mkdir -p $(@D)
-	avr-g++ $(FW_APP_FLAGS) -include $(FW_BUILD_ID_FILE) -c $< -o $@
+	@echo "  AVR-CXX  $<"
+	@avr-g++ $(FW_APP_FLAGS) -include $(FW_BUILD_ID_FILE) -c $< -o $@
 
 $(FW_ELF): $(FW_APP_OBJS) $(FW_OUT)/core.a
-	avr-gcc $(FW_MCU) -g -O2 -flto -fuse-linker-plugin -Wl,--gc-sections -o $@ $(FW_APP_OBJS) $(FW_OUT)/core.a -lm
+	@echo "  AVR-LD   $@"
+	@avr-gcc $(FW_MCU) -g -O2 -flto -fuse-linker-plugin -Wl,--gc-sections -o $@ $(FW_APP_OBJS) $(FW_OUT)/core.a -lm
 
 $(FW_HEX): $(FW_ELF)
-	avr-objcopy -O ihex -R .eeprom $< $@
+	@avr-objcopy -O ihex -R .eeprom $< $@
 
 # Flash = .text + .data; RAM = .data + .bss (the stack takes the rest of the 8 KiB).
 firmware-size: $(FW_ELF)

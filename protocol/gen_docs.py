@@ -33,13 +33,16 @@ def _constants(model: Model) -> str:
         "|---|---|---|",
         f"| `PROTOCOL_VERSION` / `kProtocolVersion` | {model.version} | Header byte 0 of every frame. |",
         f"| `DEFINITION_HASH` / `kDefinitionHash` | `0x{model.definition_hash:08X}` | "
-        "CRC-32 of the canonical definition (ids, names, types, order, ranges, enums); in HELLO and DEVICE_INFO. |",
+        "CRC-32 of the canonical definition (ids, names, types, order, ranges, enums); "
+        "in HELLO and DEVICE_INFO. |",
         "| `HEADER_BYTES` / `kHeaderBytes` | 3 | version, msg id, seq. |",
         "| `CRC_BYTES` / `kCrcBytes` | 2 | CRC-16/CCITT-FALSE, big-endian. |",
         f"| `FRAME_OVERHEAD_BYTES` / `kFrameOverheadBytes` | {FRAME_OVERHEAD_BYTES} | "
         "header + CRC + COBS code byte + delimiter. |",
-        f"| `MAX_PAYLOAD_BYTES` / `kMaxPayloadBytes` | {model.max_payload_bytes} | Largest payload (TELEMETRY, 8 channels). |",
-        f"| `MAX_FRAME_BYTES` / `kMaxFrameBytes` | {model.max_frame_bytes} | Largest encoded frame with its delimiter. |",
+        f"| `MAX_PAYLOAD_BYTES` / `kMaxPayloadBytes` | {model.max_payload_bytes} | "
+        "Largest payload (TELEMETRY, 8 channels). |",
+        f"| `MAX_FRAME_BYTES` / `kMaxFrameBytes` | {model.max_frame_bytes} | "
+        "Largest encoded frame with its delimiter. |",
         f"| `MAX_HOST_FRAME_BYTES` / `kMaxHostFrameBytes` | {model.max_host_frame_bytes_actual} | "
         f"Largest host->board frame (limit {model.max_host_frame_bytes}: the Mega's RX ring). |",
     ]

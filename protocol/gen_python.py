@@ -139,7 +139,8 @@ def _render_codec(m: Message) -> list[str]:
     if m.masked_fields:
         elem = "".join(STRUCT_CODES[f.wire] for f in m.masked_fields)
         lines.append(
-            f'_S_{m.name}_MASKED = tuple(struct.Struct("<" + "{elem}" * k) for k in range({m.masked_count + 1}))'
+            f'_S_{m.name}_MASKED = tuple(struct.Struct("<" + "{elem}" * k) '
+            f"for k in range({m.masked_count + 1}))"
         )
     lines.append("")
     lines.append("")
@@ -615,7 +616,8 @@ def render(model: Model) -> str:
     for m in model.messages:
         d = 0 if m.direction == "host_to_board" else 1
         add(
-            f"_DISPATCH[0x{m.id:02X}] = (MsgId.{m.name}, _CRC_INIT[MsgId.{m.name}], {d}, _decode_{m.name.lower()})"
+            f"_DISPATCH[0x{m.id:02X}] = "
+            f"(MsgId.{m.name}, _CRC_INIT[MsgId.{m.name}], {d}, _decode_{m.name.lower()})"
         )
     out.extend(DECODER.rstrip("\n").splitlines())
     public = [

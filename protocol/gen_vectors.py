@@ -398,7 +398,8 @@ def invalid_vectors(model: Model) -> list[dict[str, Any]]:
         ),
         (
             "longest_not_overlong",
-            "MAX_FRAME_BYTES - 1 encoded bytes is the longest frame: garbage of that length is a CRC/COBS error, not an overrun.",
+            "MAX_FRAME_BYTES - 1 encoded bytes is the longest frame: garbage of that length is "
+            "a CRC/COBS error, not an overrun.",
             bytes([0x44] * (model.max_frame_bytes - 1)) + b"\0" + good,
             None,
         ),
@@ -560,18 +561,19 @@ def render_inc(model: Model, valid: list[dict[str, Any]], invalid: list[dict[str
     for index, v in enumerate(valid):
         message = model.messages_by_name[v["message"]]
         frame = bytes.fromhex(v["frame_hex"])
+        out.append(f"static const uint8_t kValidFrame{index}[] = {{{_cpp_bytes(frame)}}};")
         out.append(f"static bool valid_{index}(std::string* why) {{")
-        out.append(f"  static const uint8_t frame[] = {{{_cpp_bytes(frame)}}};")
+        out.append(f"  const uint8_t* frame = kValidFrame{index};")
         out.append(f"  pdms::{message.camel} m{{}};")
         for f in message.fields:
             out.append(f"  {_cpp_assign(f, v['fields'][f.name])}")
-        out.append(f"  return check_valid(m, {v['seq']}, frame, sizeof frame, why);")
+        out.append(f"  return check_valid(m, {v['seq']}, frame, sizeof kValidFrame{index}, why);")
         out.append("}")
         names.append((v["name"], f"valid_{index}"))
     out.append("")
     out.append("static const ValidCase kValidCases[] = {")
-    for name, fn in names:
-        out.append(f'    {{"{name}", {fn}}},')
+    for index, (name, fn) in enumerate(names):
+        out.append(f'    {{"{name}", {fn}, kValidFrame{index}, sizeof kValidFrame{index}}},')
     out.append("};")
     out.append("")
     for index, v in enumerate(invalid):
@@ -600,7 +602,7 @@ def render(model: Model) -> tuple[str, str, str]:
     valid = valid_vectors(model)
     invalid = invalid_vectors(model)
     head = {
-        "generated_by": "protocol/generate.py from protocol/pdms.toml (reference implementation in gen_vectors.py)",
+        "generated_by": "protocol/generate.py from protocol/pdms.toml (reference code: gen_vectors.py)",
         "protocol_version": model.version,
         "definition_hash": f"0x{model.definition_hash:08X}",
         "counter_names": list(COUNTER_NAMES),

@@ -5,6 +5,7 @@
 #include <avr/io.h>
 #include <avr/wdt.h>
 #include <util/delay.h>
+#include <string.h>
 #include <util/atomic.h>
 
 #include "pdms_board.h"
@@ -48,7 +49,7 @@ uint8_t reset_cause_bits() {
 const uint16_t kTxRingBytes = 256;
 const uint8_t kRxRingBytes = 128;  // power of two
 
-volatile uint8_t g_tx_ring[kTxRingBytes];
+uint8_t g_tx_ring[kTxRingBytes];  // plain memory: only the indices are shared flags
 volatile uint8_t g_tx_head = 0;  // written by the main loop
 volatile uint8_t g_tx_tail = 0;  // written by the UDRE interrupt
 volatile uint8_t g_rx_ring[kRxRingBytes];
@@ -76,7 +77,11 @@ class UartLink : public pdms::ByteStream {
   bool write_all(const uint8_t* data, size_t length) override {
     if (length > tx_free_bytes()) return false;
     uint8_t head = g_tx_head;
-    for (size_t i = 0; i < length; i++) g_tx_ring[head++] = data[i];
+    size_t first = kTxRingBytes - head;
+    if (first > length) first = length;
+    memcpy(g_tx_ring + head, data, first);
+    memcpy(g_tx_ring, data + first, length - first);
+    head = static_cast<uint8_t>(head + length);
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
       g_tx_head = head;
       UCSR0B |= _BV(UDRIE0);
@@ -177,14 +182,44 @@ ISR(USART0_RX_vect) {
   g_rx_head = next;
 }
 
-ISR(USART0_UDRE_vect) {
-  uint8_t tail = g_tx_tail;
-  if (tail == g_tx_head) {
-    UCSR0B &= static_cast<uint8_t>(~_BV(UDRIE0));
-    return;
-  }
-  UDR0 = g_tx_ring[tail];
-  g_tx_tail = static_cast<uint8_t>(tail + 1);
+// The transmit interrupt runs once per byte (100,000 times a second at 1 Mbaud, a third of the CPU if
+// written in C): hand-written, it saves only the five registers it uses.
+ISR(USART0_UDRE_vect, ISR_NAKED) {
+  asm volatile(
+      "push r24\n\t"
+      "in r24, __SREG__\n\t"
+      "push r24\n\t"
+      "push r25\n\t"
+      "push r30\n\t"
+      "push r31\n\t"
+      "lds r24, %[tail]\n\t"
+      "lds r25, %[head]\n\t"
+      "cp r24, r25\n\t"
+      "breq 1f\n\t"
+      "mov r30, r24\n\t"
+      "ldi r31, 0\n\t"
+      "subi r30, lo8(-(%[ring]))\n\t"
+      "sbci r31, hi8(-(%[ring]))\n\t"
+      "ld r25, Z\n\t"
+      "sts %[udr], r25\n\t"
+      "inc r24\n\t"
+      "sts %[tail], r24\n\t"
+      "rjmp 2f\n"
+      "1:\n\t"
+      "lds r25, %[ucsrb]\n\t"
+      "andi r25, %[no_udrie]\n\t"
+      "sts %[ucsrb], r25\n"
+      "2:\n\t"
+      "pop r31\n\t"
+      "pop r30\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "out __SREG__, r24\n\t"
+      "pop r24\n\t"
+      "reti\n\t"
+      :
+      : [tail] "i"(&g_tx_tail), [head] "i"(&g_tx_head), [ring] "i"(g_tx_ring), [udr] "n"(_SFR_MEM_ADDR(UDR0)),
+        [ucsrb] "n"(_SFR_MEM_ADDR(UCSR0B)), [no_udrie] "n"(static_cast<uint8_t>(~_BV(UDRIE0))));
 }
 
 ISR(ADC_vect) {

@@ -46,20 +46,22 @@ struct RecordingOutputs : DigitalOutputs {
   uint8_t last() const { return writes.empty() ? 0 : writes.back(); }
 };
 
-// A host link: bytes the test queues for the board, and every byte the board sent.
+// A host link: bytes the test queues for the board, and every byte the board sent. The transmit queue
+// holds queue_limit bytes; the host empties it with drain() (the UART would, at its own pace).
 struct LoopbackLink : ByteStream {
   std::vector<uint8_t> to_board;
   size_t read_position = 0;
   std::vector<uint8_t> from_board;
-  size_t tx_capacity = 512;
+  size_t drained = 0;
+  size_t queue_limit = 1 << 20;
   uint16_t pending_overruns = 0;
   int read_byte() override {
     if (read_position >= to_board.size()) return -1;
     return to_board[read_position++];
   }
-  size_t tx_free_bytes() override { return tx_capacity; }
+  size_t tx_free_bytes() override { return queue_limit - (from_board.size() - drained); }
   bool write_all(const uint8_t* data, size_t length) override {
-    if (length > tx_capacity) return false;
+    if (length > tx_free_bytes()) return false;
     from_board.insert(from_board.end(), data, data + length);
     return true;
   }
@@ -69,6 +71,7 @@ struct LoopbackLink : ByteStream {
     return taken;
   }
   void send(const uint8_t* data, size_t length) { to_board.insert(to_board.end(), data, data + length); }
+  void drain() { drained = from_board.size(); }
 };
 
 struct FakeSystem : System {

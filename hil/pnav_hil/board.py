@@ -187,7 +187,6 @@ class VirtualBoard:
         self.now_us = 0.0
         self.pty_tx_bytes = 0  # written to the pty since the last plug
         self.plugged = True
-        self._client_baseline: dict[int, int] = {}
         self.relays = [
             Relay(r.get_int("index", minimum=0, maximum=7), r.get_str("name"), r.get_bool("active_low", True))
             for r in self.profile.tables("relays")
@@ -344,18 +343,16 @@ class VirtualBoard:
         """Runs exactly duration_us of simulated time (lock-step mode); returns the new simulated time.
 
         With a client, the harness first waits for every byte the client wrote, and this call returns
-        only when the client has received everything the board sent: the run is deterministic. Bytes the
-        board sent before the client opened the port count as flushed by the open (pyserial does so)."""
+        only when the client has received everything the board sent since the last plug: the run is
+        deterministic. (A client opened later must discount what its open flushed: see pnav_hil.lockstep.)"""
         timeout_s = REPLY_TIMEOUT_S + duration_us * 1e-6 / MIN_SPEED_FACTOR
         live = client is not None and self.plugged
         expect = f" {client.bytes_written}" if live and client is not None else ""
         fields = self.command(f"advance {duration_us:.4f}{expect}", timeout_s=timeout_s)
         self.now_us = float(fields["t_us"])
-        if client is not None and id(client) not in self._client_baseline:
-            self._client_baseline[id(client)] = self.pty_tx_bytes
         self.pty_tx_bytes = int(fields["pty_tx"])
         if live and client is not None:
-            expected = self.pty_tx_bytes - self._client_baseline[id(client)]
+            expected = self.pty_tx_bytes
             if not client.wait_received(expected, timeout_s=REPLY_TIMEOUT_S):
                 raise HarnessError(
                     f"a client of {self.link_path} did not receive the {expected} bytes the board sent",
@@ -531,7 +528,6 @@ class VirtualBoard:
         """The USB cable is pulled: the pty and its symlink disappear; board output is lost meanwhile."""
         self.command("unplug")
         self.plugged = False
-        self._client_baseline.clear()
 
     def plug(self) -> str:
         """The cable is back: a new pty at the same link path. Returns the new pty's device path."""

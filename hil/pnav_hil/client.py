@@ -29,7 +29,8 @@ class PtyClient:
     def _read(self) -> None:
         while not self._closed:
             try:
-                chunk = self._serial.read(65536)
+                # Whatever is there now, else wait (up to the timeout) for the first byte.
+                chunk = self._serial.read(self._serial.in_waiting or 1)
             except (serial.SerialException, OSError, TypeError) as error:
                 with self._cond:
                     self.error = error

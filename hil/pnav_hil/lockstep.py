@@ -9,13 +9,30 @@ from typing import Any
 from pnav_hil.board import VirtualBoard
 
 
+class _Opened:
+    """The link's transport as a lock-step client. What the board sent before the port was (re)opened
+    was flushed by the open (pyserial does so), so only later bytes are waited for."""
+
+    def __init__(self, transport: Any, flushed_bytes: int) -> None:
+        self.transport = transport
+        self.flushed_bytes = flushed_bytes
+
+    @property
+    def bytes_written(self) -> int:
+        return int(self.transport.bytes_written)
+
+    def wait_received(self, total: int, timeout_s: float = 10.0) -> bool:
+        return bool(self.transport.wait_received(total - self.flushed_bytes, timeout_s))
+
+
 class LockStepClock:
     def __init__(self, board: VirtualBoard) -> None:
         self.board = board
         self._link: Any = None
+        self._client: _Opened | None = None
 
     def attach(self, link: Any) -> None:
-        """The host link whose open transport (if any) the clock keeps in step with the board."""
+        """The host link (pnav.link.board.Board) whose open transport the clock keeps in step."""
         self._link = link
 
     def now_s(self) -> float:
@@ -25,4 +42,8 @@ class LockStepClock:
         if duration_s <= 0:
             return
         transport = getattr(self._link, "transport", None)
-        self.board.advance_us(duration_s * 1e6, transport)
+        if transport is None:
+            self._client = None
+        elif self._client is None or self._client.transport is not transport:
+            self._client = _Opened(transport, self.board.pty_tx_bytes)
+        self.board.advance_us(duration_s * 1e6, self._client)

@@ -38,6 +38,7 @@ class WireHost:
         self._pending = b""
         self._pending_offset = 0
         self._seq = 0
+        self.frames_sent = 0
         self._request_id = 0
         self.heartbeats = True
         self._next_heartbeat_us = 0.0
@@ -54,6 +55,7 @@ class WireHost:
     def send(self, message: Any) -> None:
         self.client.write(wire.encode_frame(message, self._seq))
         self._seq = (self._seq + 1) & 0xFF
+        self.frames_sent += 1
 
     def send_raw(self, data: bytes) -> None:
         self.client.write(data)

@@ -34,3 +34,8 @@ if(PDMS_AVR_GXX)
                    -I${CMAKE_SOURCE_DIR}/firmware/lib/pnav_protocol
                    -o ${CMAKE_CURRENT_BINARY_DIR}/avr_check.elf ${CMAKE_CURRENT_SOURCE_DIR}/avr_check.cpp)
 endif()
+
+# Differential testing against the Python decoder (tests/protocol/test_differential.py).
+add_executable(pdms_decode_tool decode_tool.cpp)
+target_link_libraries(pdms_decode_tool PRIVATE pnav_pdms_protocol)
+pdms_sanitize(pdms_decode_tool)

@@ -61,6 +61,8 @@ bool check_valid(const T& m, uint8_t seq, const uint8_t* frame, size_t size, std
 struct ValidCase {
   const char* name;
   bool (*check)(std::string* why);
+  const uint8_t* frame;
+  size_t size;
 };
 
 struct InvalidCase {
@@ -80,6 +82,35 @@ TEST(Vectors, EveryValidVectorEncodesAndDecodesByteForByte) {
   for (const ValidCase& c : kValidCases) {
     std::string why;
     EXPECT_TRUE(c.check(&why)) << c.name << ": " << why;
+  }
+}
+
+size_t frames_in(const uint8_t* data, size_t size) {
+  pdms::FrameDecoder decoder;
+  size_t frames = 0;
+  for (size_t i = 0; i < size; ++i)
+    frames += decoder.push(data[i]) == pdms::FrameDecoder::Event::kFrame;
+  return frames;
+}
+
+TEST(Vectors, EverySingleBitFlipAndTruncationOfEveryValidFrameIsRejected) {
+  // GIVEN each valid vector frame WHEN one bit before the delimiter is flipped, or the frame is cut
+  // short and terminated, THEN no frame is delivered
+  for (const ValidCase& c : kValidCases) {
+    std::vector<uint8_t> copy(c.frame, c.frame + c.size);
+    for (size_t byte = 0; byte + 1 < c.size; ++byte) {
+      for (int bit = 0; bit < 8; ++bit) {
+        copy[byte] = static_cast<uint8_t>(copy[byte] ^ (1u << bit));
+        EXPECT_EQ(frames_in(copy.data(), copy.size()), 0u)
+            << c.name << " byte " << byte << " bit " << bit;
+        copy[byte] = c.frame[byte];
+      }
+    }
+    for (size_t cut = 1; cut + 1 < c.size; ++cut) {
+      std::vector<uint8_t> truncated(c.frame, c.frame + cut);
+      truncated.push_back(0);
+      EXPECT_EQ(frames_in(truncated.data(), truncated.size()), 0u) << c.name << " cut at " << cut;
+    }
   }
 }
 

@@ -36,7 +36,7 @@ def latency_trials() -> tuple[list[float], list[float]]:
     profile = load_profile("donkey")
     clock = LockstepClock(tick_s=0.001, delivery_wait_s=0.0002)
     rig = VirtualDriveRig(profile, clock, with_adapter=False)
-    clock.attach(rig.bank)
+    clock.attach(rig.bank, rig.channel)
     can = dataclasses.replace(CanConfig.from_profile(profile), interface="virtual", channel=rig.channel)
     controller = MotorController.from_profile(profile, clock, can=can)
     rng = random.Random(5)

@@ -143,7 +143,55 @@ def run() -> list[dict[str, Any]]:
             "note": "every 1 kHz window written to the MCAP bag (record at a lower rate to save CPU)",
         }
     )
+    results.extend(_against_virtual_board())
     return results
+
+
+def _against_virtual_board(seconds: float = 5.0) -> list[dict[str, Any]]:
+    """The whole Board (pyserial reads, poll loop, link, meter) against the real firmware in simavr,
+    paced to real time, streaming at 1 kHz: this process's CPU time per second of telemetry."""
+    from pnav.clock import MonotonicClock
+    from pnav.errors import PnavError
+    from pnav.link.board import Board
+
+    try:
+        from pnav_hil.board import VirtualBoard
+        from pnav_hil.paths import default_firmware, find_harness
+
+        find_harness()
+    except (ImportError, PnavError) as error:
+        print(f"bench_host: virtual board figure skipped ({error})", file=sys.stderr)
+        return []
+    profile = load_board_profile("donkey")
+    with (
+        tempfile.TemporaryDirectory() as folder,
+        VirtualBoard(default_firmware(), Path(folder) / "pdms0", realtime=True) as virtual,
+    ):
+        board = Board(str(virtual.link_path), profile, MonotonicClock())
+        with board:
+            board.connect(timeout_s=10.0)
+            board.configure_stream(RATE_HZ, 1, profile.channel_mask)
+            board.run_for(0.5)
+            windows = board.meter.samples
+            lost = board.core.counters.telemetry_lost
+            cpu_started = time.process_time()
+            wall_started = time.monotonic()
+            board.run_for(seconds)
+            cpu_s = time.process_time() - cpu_started
+            wall_s = time.monotonic() - wall_started
+            windows = board.meter.samples - windows
+            lost = board.core.counters.telemetry_lost - lost
+    return [
+        {
+            "name": "Board vs virtual board CPU per telemetry second",
+            # CPU seconds per second of 1 kHz telemetry (the windows received, not the wall time).
+            "value": 100.0 * cpu_s / (windows / RATE_HZ),
+            "unit": "% of a core",
+            "target": "< 5",
+            "note": f"real firmware in simavr at {RATE_HZ} Hz x 8 ch, {windows / wall_s:.0f} windows/s "
+            f"received, {lost} lost, {1000 * board.poll_s:g} ms poll loop",
+        }
+    ]
 
 
 if __name__ == "__main__":

@@ -1,10 +1,10 @@
-"""PDMS decoder throughput (Python and native C++) on a recorded telemetry stream, beside the board's maximum rate.
+"""PDMS decoder throughput (Python and native C++) on a recorded telemetry stream, beside the board's rate.
 
 The stream is what the board sends at its maximum rate: TELEMETRY with all 8 channels at 1 kHz plus STATUS at
 1 Hz, 20 s of it, written once to build/bench/pdms_telemetry_stream.bin (seeded, so every run decodes the same
 bytes). The Python decoder is fed in 4096-byte reads (as the host's serial reader does) and in 64-byte reads
-(one USB full-speed packet); the C++ decoder one byte at a time (as the firmware does). Also: the 1,000,000-input
-Python fuzz run (tests/protocol/test_fuzz.py) with its pass/fail.
+(one USB full-speed packet); the C++ decoder one byte at a time (as the firmware does). Also: the
+1,000,000-input Python fuzz run (tests/protocol/test_fuzz.py) with its pass/fail.
 """
 
 from __future__ import annotations
@@ -91,23 +91,16 @@ def python_encode(count: int) -> float:
 
 
 def native_binary() -> Path | None:
-    if not BENCH_BINARY.exists():
-        configure = [
-            "cmake",
-            "-S",
-            str(REPO_ROOT),
-            "-B",
-            str(NATIVE),
-            "-G",
-            "Ninja",
-            "-DCMAKE_BUILD_TYPE=RelWithDebInfo",
-        ]
-        build = ["cmake", "--build", str(NATIVE), "--target", "pdms_bench"]
-        for command in (configure, build):
-            result = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
-            if result.returncode != 0:
-                print(f"bench_protocol: {' '.join(command)} failed: {result.stderr[-500:]}", file=sys.stderr)
-                return None
+    """Configures build/native if needed and (re)builds pdms_bench, so it matches the current header."""
+    commands = [["cmake", "--build", str(NATIVE), "--target", "pdms_bench"]]
+    if not (NATIVE / "CMakeCache.txt").exists():
+        configure = ["cmake", "-S", str(REPO_ROOT), "-B", str(NATIVE), "-G", "Ninja"]
+        commands.insert(0, [*configure, "-DCMAKE_BUILD_TYPE=RelWithDebInfo"])
+    for command in commands:
+        result = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+        if result.returncode != 0:
+            print(f"bench_protocol: {' '.join(command)} failed: {result.stderr[-500:]}", file=sys.stderr)
+            return None
     return BENCH_BINARY
 
 
@@ -131,7 +124,8 @@ def run() -> list[dict[str, Any]]:
                 "value": rate,
                 "unit": "frames/s",
                 "target": f">= {frames_per_s_needed:,}",
-                "note": f"{len(data) / seconds / 1e6:.1f} MB/s, {rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max, one core",
+                "note": f"{len(data) / seconds / 1e6:.1f} MB/s, "
+                f"{rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max, one core",
             }
         )
     results.append({"name": "python encode telemetry", "value": python_encode(50_000), "unit": "frames/s"})
@@ -148,7 +142,7 @@ def run() -> list[dict[str, Any]]:
                 "value": rate,
                 "unit": "frames/s",
                 "note": f"{figures['bytes'] / figures['seconds'] / 1e6:.1f} MB/s, "
-                f"{rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max (native -O2, decode of each TELEMETRY included)",
+                f"{rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max (native -O2, TELEMETRY decode included)",
             }
         )
     sys.path.insert(0, str(REPO_ROOT / "tests" / "protocol"))
@@ -167,7 +161,8 @@ def run() -> list[dict[str, Any]]:
             "name": "python fuzz 1M inputs",
             "value": 1_000_000 / elapsed_s,
             "unit": "inputs/s",
-            "note": f"{verdict}: noncanonical={stats['noncanonical']} resync_failures={stats['resync_failures']} "
+            "note": f"{verdict}: noncanonical={stats['noncanonical']} "
+            f"resync_failures={stats['resync_failures']} "
             f"corrupted accepted {stats['flipped_accepted']}/{stats['flipped']}",
         }
     )

@@ -24,7 +24,7 @@ def lockstep() -> Iterator[tuple[MotorController, VirtualDriveRig, LockstepClock
     profile = load_profile("donkey")
     clock = LockstepClock()
     rig = VirtualDriveRig(profile, clock, with_adapter=False)
-    clock.attach(rig.bank)
+    clock.attach(rig.bank, rig.channel)
     can = CanConfig.from_profile(profile)
     can = dataclasses.replace(can, interface="virtual", channel=rig.channel)
     controller = MotorController.from_profile(profile, clock, can=can)
@@ -101,7 +101,7 @@ def test_differential_base_with_a_vendor_eds_turns_and_integrates_yaw(tmp_path: 
     profile = load_profile("turtlebot_waffle")
     clock = LockstepClock()
     rig = VirtualDriveRig(profile, clock, with_adapter=False)
-    clock.attach(rig.bank)
+    clock.attach(rig.bank, rig.channel)
     eds_path = rig.bank.export_eds(tmp_path)[0]
     can = dataclasses.replace(CanConfig.from_profile(profile), interface="virtual", channel=rig.channel)
     controller = MotorController.from_profile(profile, clock, can=can, object_dictionary=eds_path)

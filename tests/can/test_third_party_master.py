@@ -16,6 +16,7 @@ from canopen.profiles.p402 import BaseNode402
 
 from pnav.clock import MonotonicClock
 from pnav.motors import od402
+from pnav.motors.cia402 import NOTIFIER_CYCLE_S
 from pnav.profile import load_profile
 from pnav_sim.drives.rig import VirtualDriveRig
 
@@ -40,6 +41,7 @@ def test_base_node_402_enables_a_drive_in_profile_velocity_and_reads_its_velocit
     eds_path = rig.bank.export_eds(tmp_path)[0]
     assert "[6040]" in eds_path.read_text(encoding="utf-8")
     network = canopen.Network()
+    network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
     network.connect(interface="virtual", channel=rig.channel)
     try:
         node = BaseNode402(1, str(eds_path))

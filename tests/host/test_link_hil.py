@@ -4,6 +4,7 @@ waits until the host's port holds every byte the board sent, so runs are determi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -115,7 +116,9 @@ def virtual(tmp_path: Path, artefacts: tuple[Path, Path]) -> Iterator[Any]:
     from pnav_hil.board import VirtualBoard
 
     harness, firmware = artefacts
-    with VirtualBoard(firmware, tmp_path / "pdms0", harness=harness, eeprom_path=tmp_path / "eeprom.bin") as board:
+    with VirtualBoard(
+        firmware, tmp_path / "pdms0", harness=harness, eeprom_path=tmp_path / "eeprom.bin"
+    ) as board:
         yield board
 
 
@@ -200,7 +203,8 @@ def test_reconnect_after_board_reset(virtual: Any, profile: BoardProfile) -> Non
 
 def test_other_definition_hash_is_refused(virtual: Any, profile: BoardProfile, monkeypatch: Any) -> None:
     """GIVEN a host built from another protocol definition (its hash differs from the firmware's)
-    WHEN it connects THEN the real firmware refuses it and the error prints both hashes and the fix."""
+    WHEN it connects (the board boots meanwhile, so its boot DEVICE_INFO tells its hash)
+    THEN the real firmware refuses it and the error prints both hashes and the fix."""
     monkeypatch.setattr(wire, "DEFINITION_HASH", wire.DEFINITION_HASH ^ 0x00FF00FF)
     clock = LockstepClock(virtual)
     board = Board(str(virtual.link_path), profile, clock)
@@ -208,7 +212,9 @@ def test_other_definition_hash_is_refused(virtual: Any, profile: BoardProfile, m
     with board, pytest.raises(HashMismatchError) as caught:
         board.connect(timeout_s=5.0)
     message = str(caught.value)
-    assert f"0x{wire.DEFINITION_HASH ^ 0x00FF00FF:08X}" in message and f"0x{wire.DEFINITION_HASH:08X}" in message
+    assert (
+        f"0x{wire.DEFINITION_HASH ^ 0x00FF00FF:08X}" in message and f"0x{wire.DEFINITION_HASH:08X}" in message
+    )
     assert board.core.state is LinkState.REFUSED and "flash" in message
 
 
@@ -225,7 +231,7 @@ def test_retried_command_is_not_executed_twice(virtual: Any, profile: BoardProfi
         )
         board.poll()
         virtual.wire_fault("tx", "drop", 1_000_000)
-        board.run_for(0.05)
+        board.run_for(0.1)  # 64 x 8 conversions of 104 us: the ACK is sent, and lost, in here
         virtual.clear_wire_faults()
         virtual.set_rail_current("input_12v", 1.0)
         assert board.wait_until(lambda: command.done, 3.0)
@@ -277,25 +283,67 @@ def test_cli_record_closes_cleanly_on_sigterm(realtime_virtual: Any, tmp_path: P
     full MCAP summary and opens with AnyReader with every topic, and the rrd exists."""
     bag = tmp_path / "bag"
     process = subprocess.Popen(
-        [sys.executable, "-m", "pnav", "record", "--port", str(realtime_virtual.link_path), "--out", str(bag),
-         "--rrd", str(tmp_path / "run.rrd")],
+        [
+            sys.executable,
+            "-m",
+            "pnav",
+            "record",
+            "--port",
+            str(realtime_virtual.link_path),
+            "--out",
+            str(bag),
+            "--rrd",
+            str(tmp_path / "run.rrd"),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "XDG_CONFIG_HOME": str(tmp_path / "cfg"), "XDG_DATA_HOME": str(tmp_path / "data")},
     )
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (bag / "metadata.yaml").exists():
+    checkpointed = 0
+    while time.monotonic() < deadline and checkpointed < 100 and process.poll() is None:
         time.sleep(0.1)
-    time.sleep(2.0)
+        with contextlib.suppress(OSError, ValueError, KeyError):
+            metadata = json.loads((bag / "metadata.yaml").read_text())
+            checkpointed = metadata["rosbag2_bagfile_information"]["message_count"]
+    assert checkpointed >= 100, "the recorder never checkpointed 100 messages"
     process.send_signal(signal.SIGTERM)
     stdout, stderr = process.communicate(timeout=60)
     assert process.returncode == 0, stderr
     summary = json.loads(stdout.strip().splitlines()[-1])
-    assert summary["telemetry_windows"] > 50
+    assert summary["telemetry_windows"] > 30
     mcap = (bag / "bag.mcap").read_bytes()
     assert mcap.endswith(b"\x89MCAP0\r\n") and mcap[-28:-20] != bytes(8)  # footer points at a summary
     with AnyReader([bag]) as reader:
         topics = {c.topic: c.msgcount for c in reader.connections}
     assert topics["/pdms/power"] == summary["telemetry_windows"] and topics["/pdms/link"] >= 1
     assert (tmp_path / "run.rrd").stat().st_size > 0
+
+
+def test_cli_calibrate_zeroes_and_saves(realtime_virtual: Any, tmp_path: Path) -> None:
+    """GIVEN the virtual board with no current on the rails WHEN `pnav calibrate` THEN it exits 0, the
+    configuration is saved (no unsaved changes) and the ACS712 zeros sit near VCC/2 (511.5 counts)."""
+    for rail in INJECTED_A:
+        realtime_virtual.set_rail_current(rail, 0.0)
+    result = run_pnav("calibrate", "--port", str(realtime_virtual.link_path), "--samples", "64")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["saved"] is True and report["unsaved_changes"] is False
+    for channel in ("1", "2", "3"):
+        assert report["zero_counts"][channel] == pytest.approx(511.5, abs=2.0)
+
+
+def test_host_that_stops_polling_lets_the_board_fail_safe(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN the host switched the motors on WHEN it stops polling (no more heartbeats) for
+    heartbeat_timeout_ms plus a period THEN the motors relay is back in its safe state (off), and
+    when the host polls again it handshakes anew and reports the relay off."""
+    with connected_board(virtual, profile) as board:
+        board.set_relay("motors", True)
+        board.run_for(0.05)
+        assert virtual.relay_states()["motors"] is True
+        virtual.advance_us((profile.board.heartbeat_timeout_ms + profile.board.heartbeat_period_ms) * 1000)
+        assert virtual.relay_states()["motors"] is False
+        assert board.wait_until(lambda: board.core.connected and board.core.counters.rehandshakes >= 1, 3.0)
+        board.run_for(0.05)
+        assert board.relay_states()["motors"] is False

@@ -1,4 +1,4 @@
-"""The pure-Python COBS fallback gives the same bytes and the same accept/reject decisions as the C extension."""
+"""The pure-Python COBS fallback gives the same bytes and accept/reject decisions as the C extension."""
 
 from __future__ import annotations
 

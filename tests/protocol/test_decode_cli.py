@@ -1,4 +1,4 @@
-"""`pnav decode`: a real capture file and stdin through the installed CLI entry point; garbage never crashes it."""
+"""`pnav decode`: a capture file and stdin through the real CLI entry point; garbage never crashes it."""
 
 from __future__ import annotations
 

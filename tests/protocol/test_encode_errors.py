@@ -1,4 +1,4 @@
-"""GIVEN a message with a bad field WHEN encoded THEN EncodeError (a ValueError) names the field and its range."""
+"""GIVEN a message with a bad field WHEN encoded THEN EncodeError (a ValueError) names field and range."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def test_limits_themselves_encode() -> None:
 
 
 def test_bad_seq_and_non_messages_are_refused() -> None:
-    with pytest.raises(proto.EncodeError, match="seq = 256 is out of range 0..255"):
+    with pytest.raises(proto.EncodeError, match=r"seq = 256 is out of range 0\.\.255"):
         proto.encode_frame(proto.Heartbeat(), 256)
     with pytest.raises(proto.EncodeError, match="not a PDMS message"):
         proto.encode_frame("HELLO", 0)  # type: ignore[arg-type]

@@ -1,10 +1,12 @@
-"""Fuzzing the Python FrameDecoder with seeded random and mutated inputs (the C++ one runs 1M under ASan in ctest).
+"""Fuzzing the Python FrameDecoder with seeded random and mutated inputs (the C++ one runs 1M under ASan in
+ctest).
 
-GIVEN inputs of four kinds (random bytes, valid frames with bit flips, byte-level mutations, frames glued with
-garbage), each followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN nothing raises, every
-delivered frame re-encodes to exactly its bytes, the probe after every input is decoded, and corrupted frames are
-accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs; the `slow` test runs
-1,000,000 when PNAV_SLOW_TESTS=1 (about 50 s), and `make bench` reports a 1,000,000-input run too.
+GIVEN inputs of four kinds (random bytes, valid frames with bit flips, byte-level mutations, frames glued
+with garbage), each followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN nothing
+raises, every delivered frame re-encodes to exactly its bytes, the probe after every input is decoded, and
+corrupted frames are accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs;
+the `slow` test runs 1,000,000 when PNAV_SLOW_TESTS=1 (about 50 s), and `make bench` reports a
+1,000,000-input run too.
 """
 
 from __future__ import annotations

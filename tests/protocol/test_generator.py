@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -77,10 +76,18 @@ def test_bad_definitions_are_refused_with_a_clear_error(
         assert word in result.stderr
 
 
-def test_generator_never_writes_outside_its_outputs(tmp_path: Path) -> None:
-    # GIVEN a copy of the protocol folder WHEN its generator runs --check THEN it writes nothing
-    copy = tmp_path / "protocol"
-    shutil.copytree(PROTOCOL_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    before = sorted(p.name for p in copy.rglob("*"))
-    run_generate("--check")
-    assert sorted(p.name for p in copy.rglob("*")) == before
+def test_check_never_writes_even_when_stale(tmp_path: Path) -> None:
+    # GIVEN a definition that would change every output WHEN run with --check THEN no file is touched
+    outputs = [
+        REPO_ROOT / "firmware" / "lib" / "pnav_protocol" / "pdms_protocol.h",
+        REPO_ROOT / "host" / "pnav" / "protocol" / "generated.py",
+        REPO_ROOT / "docs" / "protocol.md",
+        PROTOCOL_DIR / "vectors" / "valid.json",
+        PROTOCOL_DIR / "vectors" / "invalid.json",
+        PROTOCOL_DIR / "tests" / "vectors.inc",
+    ]
+    before = {path: (path.stat().st_mtime_ns, path.read_bytes()) for path in outputs}
+    changed = tmp_path / "pdms.toml"
+    changed.write_text((PROTOCOL_DIR / "pdms.toml").read_text().replace("version = 1", "version = 2", 1))
+    assert run_generate("--check", "--definition", str(changed)).returncode == 1
+    assert {path: (path.stat().st_mtime_ns, path.read_bytes()) for path in outputs} == before

@@ -1,8 +1,8 @@
 """The Python codec against every shared vector in protocol/vectors/ (the C++ codec passes the same ones).
 
-GIVEN a valid vector WHEN its fields are encoded THEN the bytes equal the vector's frame, AND decoding the frame
-gives the fields back. GIVEN an invalid input WHEN fed (whole, byte by byte, in odd chunks) THEN the delivered
-frames and every counter equal the vector's expectation.
+GIVEN a valid vector WHEN its fields are encoded THEN the bytes equal the vector's frame, AND decoding the
+frame gives the fields back. GIVEN an invalid input WHEN fed (whole, byte by byte, in odd chunks) THEN the
+delivered frames and every counter equal the vector's expectation.
 """
 
 from __future__ import annotations

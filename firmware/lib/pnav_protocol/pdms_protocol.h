@@ -24,26 +24,31 @@ constexpr size_t kMaxDecodedBytes = kHeaderBytes + kMaxPayloadBytes + kCrcBytes;
 static_assert(kMaxHostFrameBytes <= 64, "a command must fit the RX ring");
 static_assert(kMaxDecodedBytes < 254, "one COBS code byte per frame");
 
-constexpr uint8_t kMaxChannels =
-    8u;  // Analog channels of the board (A0..A7); channel masks are 8 bits.
-constexpr uint8_t kMaxRelays =
-    8u;  // Relay outputs of the board (Mega pins 22..29); relay masks are 8 bits.
-constexpr uint8_t kNameBytes = 12u;   // Length of the fixed rail, relay and board name fields.
-constexpr uint8_t kNoChannel = 255u;  // FAULT.channel when the fault belongs to no channel.
-constexpr uint8_t kNoField = 255u;    // NAK.field_index when no single field is to blame.
-constexpr uint16_t kRebootMagic =
-    45063u;  // REBOOT.confirm must carry this value, so a corrupted command cannot reset the board.
-constexpr uint8_t kHeartbeatPeriodMs = 100u;  // Default period of the host's HEARTBEAT.
-constexpr uint16_t kHeartbeatTimeoutMs =
-    500u;  // Default failsafe timeout: the board applies the relay safe state after this long
-           // without a frame from the host.
-constexpr uint8_t kCommandTimeoutMs =
-    200u;  // The host resends a command (same request_id) when no ACK or NAK came within this time.
-constexpr uint8_t kCommandRetries =
-    3u;  // Resends before the host gives up on a command and reports the link as lost.
-constexpr uint16_t kStatusPeriodMs = 1000u;  // Period of the board's STATUS message.
-constexpr uint16_t kMaxStreamRateHz =
-    1000u;  // Highest TELEMETRY rate the board accepts in CONFIGURE_STREAM.
+// Analog channels of the board (A0..A7); channel masks are 8 bits.
+constexpr uint8_t kMaxChannels = 8u;
+// Relay outputs of the board (Mega pins 22..29); relay masks are 8 bits.
+constexpr uint8_t kMaxRelays = 8u;
+// Length of the fixed rail, relay and board name fields.
+constexpr uint8_t kNameBytes = 12u;
+// FAULT.channel when the fault belongs to no channel.
+constexpr uint8_t kNoChannel = 255u;
+// NAK.field_index when no single field is to blame.
+constexpr uint8_t kNoField = 255u;
+// REBOOT.confirm must carry this value, so a corrupted command cannot reset the board.
+constexpr uint16_t kRebootMagic = 45063u;
+// Default period of the host's HEARTBEAT.
+constexpr uint16_t kHeartbeatPeriodMs = 100u;
+// Default failsafe timeout: the board applies the relay safe state after this long without a frame
+// from the host.
+constexpr uint16_t kHeartbeatTimeoutMs = 500u;
+// The host resends a command (same request_id) when no ACK or NAK came within this time.
+constexpr uint16_t kCommandTimeoutMs = 200u;
+// Resends before the host gives up on a command and reports the link as lost.
+constexpr uint8_t kCommandRetries = 3u;
+// Period of the board's STATUS message.
+constexpr uint16_t kStatusPeriodMs = 1000u;
+// Highest TELEMETRY rate the board accepts in CONFIGURE_STREAM.
+constexpr uint16_t kMaxStreamRateHz = 1000u;
 
 enum class MsgId : uint8_t {
   kHello = 0x01,

@@ -1,4 +1,4 @@
-"""`pnav decode [FILE|-] [--json]`: decode a captured PDMS byte stream, one line per frame, then the counters."""
+"""`pnav decode [FILE|-] [--json]`: decode a captured PDMS byte stream, a line per frame, then counters."""
 
 from __future__ import annotations
 
@@ -17,8 +17,9 @@ def register(subparsers: Any) -> None:
         "decode",
         help="decode a captured PDMS serial byte stream",
         description=(
-            "Decode a captured PDMS byte stream (a file, or - for stdin) into one line per frame, then a final "
-            "line with the decoder's counters (frames ok, CRC errors, overruns, sequence gaps, bytes skipped). "
+            "Decode a captured PDMS byte stream (a file, or - for stdin) into one line per frame, then a "
+            "final line with the decoder's counters (frames ok, CRC errors, overruns, sequence gaps, bytes "
+            "skipped). "
             "Garbage is skipped and counted, never fatal."
         ),
     )

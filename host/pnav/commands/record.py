@@ -35,18 +35,11 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(handler=run)
 
 
-class _StopSignalError(Exception):
-    pass
-
-
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from pnav.board_profile import load_board_profile
     from pnav.errors import PnavError
-    from pnav.link.cli_support import open_board
-    from pnav.link.core import FaultReceived, TelemetryReceived
-    from pnav.recording import open_recorder
 
     if args.duration < 0:
         raise PnavError(f"--duration {args.duration} is negative", "give seconds, or 0 for no limit")
@@ -54,9 +47,35 @@ def run(args: argparse.Namespace) -> int:
     if out.exists():
         raise PnavError(f"{out} exists already", "give a new folder name for the bag")
     profile = load_board_profile(args.profile)
+    stop_requested = False
+
+    def stop(signum: int, frame: Any) -> None:
+        # Only a flag: the loop finishes the record it is writing, then closes the files.
+        nonlocal stop_requested
+        stop_requested = True
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _record(args, profile, out, lambda: stop_requested)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _record(args: argparse.Namespace, profile: Any, out: Any, stopped: Any) -> int:
+    from pnav.link.cli_support import open_board
+    from pnav.link.core import FaultReceived, TelemetryReceived
+    from pnav.recording import open_recorder
+
     jetson = _jetson_source(args.jetson)
-    board = open_board(args)
     recorder = open_recorder(out, args.rrd, {relay.index: relay.name for relay in profile.relays})
+    try:
+        board = open_board(args)
+    except BaseException:
+        recorder.close()
+        if jetson is not None:
+            jetson.close()
+        raise
     windows = 0
 
     def on_event(event: Any) -> None:
@@ -79,33 +98,23 @@ def run(args: argparse.Namespace) -> int:
                 int(fault.fault_flags),
             )
 
-    def stop(signum: int, frame: Any) -> None:
-        raise _StopSignalError()
-
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     board.listeners.append(on_event)
     started_s = board.clock.now_s()
     try:
-        while not args.duration or board.clock.now_s() - started_s < args.duration:
-            board.run_for(1.0 if not args.duration else min(1.0, args.duration))
+        while not stopped() and (not args.duration or board.clock.now_s() - started_s < args.duration):
+            left_s = args.duration - (board.clock.now_s() - started_s) if args.duration else 1.0
+            board.wait_until(stopped, min(1.0, left_s))
             recorder.link_stats(time.time_ns(), board.core.link_counters())
             if jetson is not None and (power := jetson.read()) is not None:
                 recorder.jetson(time.time_ns(), power)
             recorder.checkpoint()
-    except _StopSignalError:
-        pass
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         recorder.close()
         board.close()
         if jetson is not None:
             jetson.close()
-    print(
-        json.dumps(
-            {"bag": str(out), "rrd": args.rrd, "telemetry_windows": windows, **board.core.link_counters()}
-        )
-    )
+    summary = {"bag": str(out), "rrd": args.rrd, "telemetry_windows": windows, **board.core.link_counters()}
+    print(json.dumps(summary))
     sys.stdout.flush()
     return 0
 

@@ -10,7 +10,8 @@ from typing import Any
 
 from pnav.errors import PnavError
 
-WORLDS = ("turtlebot3", "office", "warehouse")
+WORLDS = ("turtlebot3", "office", "warehouse")  # pnav_sim.world.layouts.BUILTIN (kept here: no import)
+WORLD_HELP = f"a built-in world: {', '.join(WORLDS)}"
 
 
 def register(subparsers: Any) -> None:
@@ -20,18 +21,20 @@ def register(subparsers: Any) -> None:
     render = actions.add_parser("render", help="draw a world or a ROS map (map.yaml) as a top-down PNG")
     source = render.add_mutually_exclusive_group(required=True)
     source.add_argument("--map", type=Path, help="a map_server map.yaml (its .pgm beside it)")
-    source.add_argument("--world", choices=WORLDS, help="a built-in world")
+    source.add_argument("--world", metavar="NAME", help=WORLD_HELP)
     render.add_argument("--out", type=Path, required=True, help="the PNG to write")
     render.add_argument("--profile", default="turtlebot_waffle", help="robot profile (name or .toml path)")
-    render.add_argument("--seed", type=int, default=0)
-    render.add_argument("--seconds", type=float, default=0.0, help="drive the loop this long first (path)")
+    render.add_argument("--seed", type=int, default=0, help="seed of every random draw (>= 0)")
+    render.add_argument(
+        "--seconds", type=float, default=0.0, help="drive the world's waypoint loop this long first (path)"
+    )
     render.set_defaults(handler=_render)
 
     run = actions.add_parser("run", help="drive a built-in world's waypoint loop and print a summary")
-    run.add_argument("--world", choices=WORLDS, required=True)
+    run.add_argument("--world", metavar="NAME", required=True, help=WORLD_HELP)
     run.add_argument("--seconds", type=float, required=True, help="simulated seconds (lock-step)")
     run.add_argument("--profile", default="turtlebot_waffle", help="robot profile (name or .toml path)")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=int, default=0, help="seed of every random draw (>= 0)")
     run.add_argument("--people", type=int, default=None, help="number of people (default: the world's)")
     run.add_argument("--particles", type=int, default=500, help="MCL max_particles (500..3000)")
     run.add_argument("--beams", type=int, default=60, help="beams per MCL update")
@@ -48,22 +51,46 @@ def _check_particles(count: int) -> None:
         raise PnavError(f"--particles {count} is out of range", f"use {MIN_PARTICLES}..{MAX_PARTICLES}")
 
 
+def _check_writable(path: Path, flag: str) -> None:
+    """Fails before a run, not after it, when the output cannot be written (no trace left behind)."""
+    existed = path.exists()
+    folder = next(parent for parent in path.parents if parent.exists())
+    if not folder.is_dir():
+        raise PnavError(f"{flag} {path} cannot be written ({folder} is a file)", "give a path in a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("ab"):
+            pass
+    except OSError as error:
+        raise PnavError(
+            f"{flag} {path} cannot be written ({error.strerror or error})", "give a path in a writable folder"
+        ) from error
+    if not existed:
+        path.unlink()
+
+
 def _render(args: argparse.Namespace) -> int:
     from pnav.profile import load_profile
     from pnav_sim.render import Scene, render_png
     from pnav_sim.world.layouts import from_map, load_layout
-    from pnav_sim.world.loop import run_loop
+    from pnav_sim.world.loop import MAX_SECONDS, run_loop
     from pnav_sim.world.world import World
 
     if args.out.suffix.lower() != ".png":
         raise PnavError(f"--out {args.out} is not a .png file", "name the output FILE.png")
-    if args.seconds < 0:
-        raise PnavError(f"--seconds {args.seconds} is negative", "give 0 or more seconds")
+    if not 0 <= args.seconds <= MAX_SECONDS:
+        raise PnavError(f"--seconds {args.seconds} is out of range", f"give 0..{MAX_SECONDS:g} seconds")
     profile = load_profile(args.profile)
     layout = from_map(args.map) if args.map is not None else load_layout(args.world)
+    if args.seconds > 0 and len(layout.waypoints) < 2:
+        raise PnavError(
+            f"--seconds {args.seconds:g}: the map {args.map} has no waypoint loop to drive",
+            "leave out --seconds, or use --world NAME",
+        )
+    _check_writable(args.out, "--out")
     path: list[tuple[float, float]] = []
     particles = None
-    if args.seconds > 0 and len(layout.waypoints) >= 2:
+    if args.seconds > 0:
         result = run_loop(layout, profile, seconds=args.seconds, seed=args.seed)
         assert result.world is not None
         world = result.world
@@ -80,8 +107,9 @@ def _render(args: argparse.Namespace) -> int:
         path=path,
         people=world.people_circles(),
         particles=particles,
-        frustum=world.camera_frustum(),
+        frustum=world.camera_view(),
         waypoints=layout.waypoints,
+        title=f"{layout.name}: {body.kinematics.kind} robot, t = {world.time_s:.1f} s, seed {args.seed}",
     )
     width_px, height_px = render_png(layout, args.out, scene)
     print(
@@ -99,9 +127,13 @@ def _run(args: argparse.Namespace) -> int:
         _check_particles(args.particles)
     if args.record is not None and args.record.suffix != ".rrd":
         raise PnavError(f"--record {args.record} is not a .rrd file", "name the recording FILE.rrd")
+    layout = load_layout(args.world)
+    profile = load_profile(args.profile)
+    if args.record is not None:
+        _check_writable(args.record, "--record")
     result = run_loop(
-        load_layout(args.world),
-        load_profile(args.profile),
+        layout,
+        profile,
         seconds=args.seconds,
         seed=args.seed,
         people=args.people,

@@ -73,10 +73,6 @@ def settings_from_profile(profile: BoardProfile) -> LinkSettings:
     )
 
 
-def _popcount(mask: int) -> int:
-    return bin(mask).count("1")
-
-
 class Board:
     def __init__(
         self,
@@ -86,7 +82,7 @@ class Board:
         *,
         transport_factory: Callable[[str, int], Transport] | None = None,
         settings: LinkSettings | None = None,
-        poll_s: float = 0.002,
+        poll_s: float = 0.01,
         backoff: Backoff | None = None,
         window_s: float = 10.0,
     ) -> None:
@@ -289,7 +285,8 @@ class Board:
             for channel in self.profile.channels:
                 if channel.measures_current:
                     channel_mask |= 1 << channel.index
-        duration_s = sample_count * _popcount(channel_mask) * CONVERSION_S
+        # The ADC scans every channel in turn, so a zero takes sample_count conversions of all of them.
+        duration_s = sample_count * wire.MAX_CHANNELS * CONVERSION_S
         return self.command(
             lambda rid: wire.CalibrateZero(
                 request_id=rid, channel_mask=channel_mask, sample_count=sample_count

@@ -68,6 +68,7 @@ class LinkCounters:
     telemetry_lost: int = 0
     reconnects: int = 0
     board_resets: int = 0
+    rehandshakes: int = 0
     handshakes: int = 0
     command_retries: int = 0
     command_failures: int = 0
@@ -422,9 +423,12 @@ class LinkCore:
             self.info = BoardInfo(self._device, dict(self._channels), dict(self._relays))
             self._events.append(Connected(self.info))
 
-    def _board_reset(self, now_s: float, reset_cause: int, reason: str) -> None:
-        self.counters.board_resets += 1
-        self._events.append(BoardReset(reset_cause, reason))
+    def _board_reset(self, now_s: float, reset_cause: int, reason: str, *, restarted: bool = True) -> None:
+        if restarted:
+            self.counters.board_resets += 1
+            self._events.append(BoardReset(reset_cause, reason))
+        else:
+            self.counters.rehandshakes += 1
         self.decoder.reset_sequence()
         self._start_handshake(now_s)
 
@@ -450,7 +454,12 @@ class LinkCore:
             self.last_status = message
             self._events.append(StatusReceived(message))
             if state is LinkState.CONNECTED and message.link_state != wire.LinkState.CONNECTED:
-                self._board_reset(now_s, 0, f"the board reports link state {message.link_state.name.lower()}")
+                self._board_reset(
+                    now_s,
+                    0,
+                    f"the board reports link state {message.link_state.name.lower()}",
+                    restarted=False,
+                )
         elif msg_id == wire.MsgId.FAULT:
             self._events.append(FaultReceived(message, self._unwrap.unwrap(message.timestamp_us)))
         elif msg_id == wire.MsgId.CONFIG or msg_id == wire.MsgId.CHANNEL_CONFIG:
@@ -461,8 +470,10 @@ class LinkCore:
     def _device_info(self, message: Any, now_s: float) -> None:
         if self.state is LinkState.HANDSHAKING:
             if message.request_id == 0:
-                # The board has just booted (e.g. the port's DTR reset it): ask again at once.
+                # The board has just booted (e.g. the port's DTR reset it): ask again at once. Its
+                # identity is kept for the refusal message should it NAK the HELLO without one.
                 self._send_hello(now_s)
+                self._device = message
                 return
             if message.request_id != self._hello_id:
                 return
@@ -504,7 +515,7 @@ class LinkCore:
         result = message.result
         if result == wire.ResultCode.NOT_CONNECTED:
             self._queue.appendleft(command)
-            self._board_reset(now_s, 0, "the board answered not_connected")
+            self._board_reset(now_s, 0, "the board answered not_connected", restarted=False)
             return
         if result == wire.ResultCode.BUSY:
             command.message = None

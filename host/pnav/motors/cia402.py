@@ -27,6 +27,8 @@ from pnav.motors.interface import CanConfig, DriveReading, MotorBackend, MotorCo
 
 STATE_STEP_TIMEOUT_S = 1.0
 POLL_S = 0.005
+# How long the notifier blocks in one receive, and so how long a disconnect may wait for it.
+NOTIFIER_CYCLE_S = 0.1
 
 
 @dataclass
@@ -59,6 +61,22 @@ class _LoggingNetwork(canopen.Network):  # type: ignore[misc]
             )
             message.timestamp = time.time()
             self._frame_logger.on_message_received(message)
+
+
+class _FrameLog(can.Listener):  # type: ignore[misc]
+    """python-can's BLF/ASC logger behind a lock: frames come from the notifier thread and the sender."""
+
+    def __init__(self, path: Path) -> None:
+        self._logger = can.Logger(str(path))
+        self._lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            self._logger.on_message_received(msg)
+
+    def stop(self) -> None:
+        with self._lock:
+            self._logger.stop()
 
 
 class _BusErrorListener(can.Listener):  # type: ignore[misc]
@@ -108,8 +126,9 @@ class Cia402Backend(MotorBackend):
         if self.log_path is not None:
             if self.log_path.suffix.lower() not in (".blf", ".asc"):
                 raise MotorError(f"CAN log {self.log_path} has an unknown format", "name it *.blf or *.asc")
-            self._frame_logger = can.Logger(str(self.log_path))
+            self._frame_logger = _FrameLog(self.log_path)
         network = _LoggingNetwork(self._frame_logger)
+        network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         network.listeners.append(_BusErrorListener(self))  # type: ignore[arg-type]
         if self._frame_logger is not None:
             network.listeners.append(self._frame_logger)  # type: ignore[arg-type]

@@ -1,7 +1,8 @@
 """The PDMS wire protocol, generated from protocol/pdms.toml (see docs/protocol.md).
 
-Messages are frozen dataclasses; `encode_frame(message, seq)` gives a complete frame and `FrameDecoder().feed()`
-turns received bytes into `Frame(msg_id, seq, message)` tuples, counting what it rejects.
+Messages are frozen dataclasses; `encode_frame(message, seq)` gives a complete frame and
+`FrameDecoder().feed()` turns received bytes into `Frame(msg_id, seq, message)` tuples, counting what it
+rejects.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ import can
 import canopen
 
 from pnav.clock import Clock
+from pnav.motors.cia402 import NOTIFIER_CYCLE_S
 from pnav.profile import Profile
 from pnav_sim.drives.bank import DriveBank
 from pnav_sim.drives.slcan_adapter import VirtualSlcanAdapter
@@ -41,6 +42,7 @@ class VirtualDriveRig:
         self.channel = channel or private_channel()
         self.clock = clock
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         self.network.connect(interface="virtual", channel=self.channel)
         self.bank = DriveBank(profile, self.network, clock, node_ids)
         self.adapter: VirtualSlcanAdapter | None = None
@@ -51,7 +53,8 @@ class VirtualDriveRig:
         self._thread: threading.Thread | None = None
 
     def start_realtime(self, tick_s: float = 0.005) -> None:
-        """Step the drives in real time on a thread (the clock must be a real one)."""
+        """Step the drives in real time on a thread (the clock must be a real one); they boot at once."""
+        self.bank.step(0.0)
         self._thread = threading.Thread(
             target=self.bank.run_realtime, args=(self._stop, tick_s), name="drives", daemon=True
         )

@@ -29,8 +29,6 @@ Pose = tuple[float, float, float]
 
 MIN_PARTICLES = 500
 MAX_PARTICLES = 3000
-# Spread starts and tests may use fewer particles than the coordinator's range allows.
-ABSOLUTE_MIN_PARTICLES = 50
 
 
 @dataclass(frozen=True)
@@ -50,10 +48,9 @@ class MclConfig:
     resample_interval: int = 1
 
     def checked(self) -> MclConfig:
-        if not ABSOLUTE_MIN_PARTICLES <= self.max_particles <= MAX_PARTICLES:
+        if not MIN_PARTICLES <= self.max_particles <= MAX_PARTICLES:
             raise PnavError(
-                f"max_particles = {self.max_particles} is out of range",
-                f"use {MIN_PARTICLES}..{MAX_PARTICLES} (at least {ABSOLUTE_MIN_PARTICLES} in tests)",
+                f"max_particles = {self.max_particles} is out of range", f"use {MIN_PARTICLES}..{MAX_PARTICLES}"
             )
         if not 1 <= self.beams <= 4096:
             raise PnavError(f"beams = {self.beams} is out of range", "use 1..4096 beams")
@@ -120,16 +117,8 @@ class LikelihoodField:
     """Per-cell beam-endpoint likelihood of an occupancy grid."""
 
     def __init__(self, grid: OccupancyGrid, config: MclConfig) -> None:
-        from scipy.ndimage import distance_transform_edt  # type: ignore[import-untyped]
-
         self.grid = grid
-        if grid.occupied.any():
-            distance_m = (
-                np.asarray(distance_transform_edt(~grid.occupied), dtype=np.float64) * grid.resolution_m
-            )
-        else:
-            distance_m = np.full(grid.occupied.shape, np.inf)
-        self.distance_m = np.minimum(distance_m, config.likelihood_max_dist_m)
+        self.distance_m = np.minimum(grid.clearance_m(), config.likelihood_max_dist_m)
         self.floor = config.z_rand / config.range_max_m
         far = config.z_hit * math.exp(-(config.likelihood_max_dist_m**2) / (2 * config.sigma_hit_m**2))
         self.outside = far + self.floor

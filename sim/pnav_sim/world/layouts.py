@@ -26,6 +26,7 @@ from pnav_sim.world.mapfile import (
 MAPS_DIR = Path(__file__).resolve().parent / "maps"
 GRID_RESOLUTION_M = 0.05
 WALL_M = 0.1
+START_CLEARANCE_M = 0.35  # a map without a start pose puts the robot this far from any wall
 
 Point = tuple[float, float]
 Pose = tuple[float, float, float]
@@ -119,7 +120,7 @@ def warehouse() -> Layout:
     waypoints = ((1.5, 3.8), (18.5, 3.8), (18.5, 6.6), (1.5, 6.6))
     people = (
         PersonSpec(
-            start=(17.0, 6.6), speed_m_s=1.0, route=((17.0, 6.6), (3.0, 6.6), (3.0, 9.5), (17.0, 9.5))
+            start=(18.0, 6.6), speed_m_s=1.0, route=((18.0, 6.6), (2.0, 6.6), (2.0, 9.5), (18.0, 9.5))
         ),
         PersonSpec(start=(3.0, 1.0), speed_m_s=1.2, route=((3.0, 1.0), (17.0, 1.0))),
         PersonSpec(start=(10.0, 12.0), speed_m_s=0.8, walk_area=(0.5, 11.5, 19.5, 12.5)),
@@ -156,17 +157,21 @@ def from_map(
 
 
 def _central_free_pose(grid: OccupancyGrid) -> Pose:
+    """The cell nearest the middle of the walls with START_CLEARANCE_M to every wall (or, in a map too
+    tight for that, the one with the most clearance): not inside a hollow pillar of a SLAM map."""
     rows, columns = np.nonzero(grid.occupied)
     if rows.size == 0:
         x0, y0, x1, y1 = grid.extent_m
         return ((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0)
     centre_row, centre_column = float(rows.mean()), float(columns.mean())
-    free_rows, free_columns = np.nonzero(~grid.occupied)
+    clearance_m = grid.clearance_m()
+    roomy = clearance_m >= min(START_CLEARANCE_M, float(clearance_m.max()))
+    free_rows, free_columns = np.nonzero(roomy)
     nearest = int(np.argmin((free_rows - centre_row) ** 2 + (free_columns - centre_column) ** 2))
     res = grid.resolution_m
     return (
-        grid.origin_x_m + (free_columns[nearest] + 0.5) * res,
-        grid.origin_y_m + (free_rows[nearest] + 0.5) * res,
+        float(grid.origin_x_m + (free_columns[nearest] + 0.5) * res),
+        float(grid.origin_y_m + (free_rows[nearest] + 0.5) * res),
         0.0,
     )
 
@@ -202,5 +207,5 @@ BUILTIN: dict[str, Callable[[], Layout]] = {
 def load_layout(name: str) -> Layout:
     factory = BUILTIN.get(name)
     if factory is None:
-        raise PnavError(f"unknown world {name!r}", f"use one of {', '.join(BUILTIN)} (or --map FILE)")
+        raise PnavError(f"unknown world {name!r}", f"use one of {', '.join(BUILTIN)}")
     return factory()

@@ -65,6 +65,14 @@ class OccupancyGrid:
             return False
         return not bool(self.occupied[row, column])
 
+    def clearance_m(self) -> FloatArray:
+        """Per cell, the distance from its centre to the nearest occupied cell's centre (inf if none)."""
+        from scipy.ndimage import distance_transform_edt  # type: ignore[import-untyped]
+
+        if not self.occupied.any():
+            return np.full(self.occupied.shape, np.inf)
+        return np.asarray(distance_transform_edt(~self.occupied), dtype=np.float64) * self.resolution_m
+
 
 def _parse_map_yaml(path: Path) -> dict[str, str]:
     """The flat `key: value` subset of YAML that map_server writes."""

@@ -35,7 +35,11 @@ from pnav_sim.world.lidar import (
 DEFAULT_STEP_S = 0.01
 PERSON_MASS_KG = 70.0
 PERSON_STUCK_S = 3.0
+MAX_PEOPLE = 50  # a bound for bad input: Box2D crashes (SIGSEGV) long before 100,000 bodies
 GIVE_WAY_GAP_M = 0.6
+# People pass through each other (one negative Box2D group): two walkers meeting head-on in a narrow lane
+# would otherwise block each other for good. They still collide with the walls and the robot.
+PEOPLE_GROUP = -1
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -87,51 +91,57 @@ class _Person:
         self.best_distance_m = math.inf
         self.since_progress_s = 0.0
 
+    def _next_target(self) -> None:
+        if self.spec.route:
+            self.route_index = (self.route_index + 1) % len(self.spec.route)
+            self.target = self.spec.route[self.route_index]
+            self.best_distance_m = math.inf
+            self.since_progress_s = 0.0
+        else:
+            self._new_target()
+
     def steer(self, dt_s: float, robot_xy: tuple[float, float], robot_radius_m: float) -> None:
+        """Walk at the target; around the robot when it is close ahead; on to the next target when one
+        cannot be reached (blocked by a parked robot or a wall) for PERSON_STUCK_S."""
         x, y = self.body.position
-        if self._give_way(x, y, robot_xy, robot_radius_m):
-            return
         dx, dy = self.target[0] - x, self.target[1] - y
         distance = math.hypot(dx, dy)
         if distance < 0.1:
-            if self.spec.route:
-                self.route_index = (self.route_index + 1) % len(self.spec.route)
-                self.target = self.spec.route[self.route_index]
-            else:
-                self._new_target()
+            self._next_target()
             return
         if distance < self.best_distance_m - 0.05:
             self.best_distance_m = distance
             self.since_progress_s = 0.0
         else:
             self.since_progress_s += dt_s
-            if self.since_progress_s > PERSON_STUCK_S and not self.spec.route:
-                self._new_target()
+            if self.since_progress_s > PERSON_STUCK_S:
+                self._next_target()
+                return
+        heading_x, heading_y = self._around_robot(
+            x, y, dx / distance, dy / distance, robot_xy, robot_radius_m
+        )
         speed = min(self.spec.speed_m_s, distance / dt_s)
-        self.body.linearVelocity = (speed * dx / distance, speed * dy / distance)
+        self.body.linearVelocity = (speed * heading_x, speed * heading_y)
         self.body.angularVelocity = 0.0
 
-    def _give_way(self, x: float, y: float, robot_xy: tuple[float, float], robot_radius_m: float) -> bool:
-        """People step aside, slowly and away from the robot, when it is close ahead of them."""
+    def _around_robot(
+        self, x: float, y: float, ux: float, uy: float, robot_xy: tuple[float, float], robot_radius_m: float
+    ) -> tuple[float, float]:
+        """The walking direction: (ux, uy) at the target, unless the robot is within GIVE_WAY_GAP_M ahead;
+        then round it on the side nearer the target, pushed outwards the closer it is."""
         rx, ry = robot_xy[0] - x, robot_xy[1] - y
         robot_distance_m = math.hypot(rx, ry)
         gap_m = robot_distance_m - robot_radius_m - self.spec.radius_m
-        tx, ty = self.target[0] - x, self.target[1] - y
-        heading_norm = math.hypot(tx, ty)
-        if gap_m > GIVE_WAY_GAP_M or heading_norm < 1e-6 or robot_distance_m < 1e-6:
-            return False
-        ux, uy = tx / heading_norm, ty / heading_norm
-        if rx * ux + ry * uy <= 0.0:  # the robot is behind: walk on
-            return False
-        side_x, side_y = uy, -ux  # to the right, unless the robot is on that side
-        if side_x * rx + side_y * ry > 0.0:
-            side_x, side_y = -side_x, -side_y
-        away_x, away_y = side_x - rx / robot_distance_m, side_y - ry / robot_distance_m
-        norm = math.hypot(away_x, away_y)
-        speed = 0.5 * self.spec.speed_m_s
-        self.body.linearVelocity = (speed * away_x / norm, speed * away_y / norm)
-        self.body.angularVelocity = 0.0
-        return True
+        if gap_m > GIVE_WAY_GAP_M or robot_distance_m < 1e-6 or rx * ux + ry * uy <= 0.0:
+            return ux, uy
+        to_robot_x, to_robot_y = rx / robot_distance_m, ry / robot_distance_m
+        tangent_x, tangent_y = to_robot_y, -to_robot_x  # passing the robot on its right-hand side
+        if tangent_x * ux + tangent_y * uy < 0.0:
+            tangent_x, tangent_y = -tangent_x, -tangent_y
+        push = min(max(1.0 - gap_m / GIVE_WAY_GAP_M, 0.0), 1.0)
+        heading_x, heading_y = tangent_x - push * to_robot_x, tangent_y - push * to_robot_y
+        norm = math.hypot(heading_x, heading_y)
+        return heading_x / norm, heading_y / norm
 
 
 def _clear(layout: Layout, x: float, y: float, radius_m: float) -> bool:
@@ -160,6 +170,11 @@ class World:
 
         if not 0.001 <= step_s <= 0.1:
             raise PnavError(f"world step {step_s} s is out of range", "use a step in [0.001, 0.1] s")
+        if seed < 0:
+            raise PnavError(f"seed {seed} is negative", "use a seed >= 0")
+        count = len(layout.people) if people is None else people
+        if not 0 <= count <= MAX_PEOPLE:
+            raise PnavError(f"people = {count} is out of range", f"use 0..{MAX_PEOPLE} people")
         self.layout = layout
         self.body_spec: BodySpec = body_from_profile(profile)
         self.lidar: LidarSpec = lidar_from_profile(profile)
@@ -190,9 +205,6 @@ class World:
         self.robot.massData = Box2D.b2MassData(mass=spec.mass_kg, center=(0.0, 0.0), I=spec.yaw_inertia_kg_m2)
 
         specs = list(layout.people)
-        count = len(specs) if people is None else people
-        if count < 0:
-            raise PnavError(f"people = {count}", "use 0 or more people")
         while len(specs) < count:
             specs.append(self._random_walker(layout, people_rng))
         self._people: list[_Person] = []
@@ -202,6 +214,7 @@ class World:
                 radius=person_spec.radius_m,
                 density=PERSON_MASS_KG / (math.pi * person_spec.radius_m**2),
                 friction=0.3,
+                groupIndex=PEOPLE_GROUP,
             )
             self._people.append(_Person(person_spec, body, people_rng, layout))
 
@@ -299,6 +312,23 @@ class World:
 
     def camera_frustum(self) -> list[tuple[float, float]]:
         return self.camera.frustum(self.true_pose)
+
+    def camera_view(self, rays: int = 90) -> list[tuple[float, float]]:
+        """What the camera sees of the floor now: its horizontal view out to range_m, cut short by walls
+        and people (a polygon from the camera's position, for pictures; the locality checker's overlap
+        uses the unoccluded frustum as the paper does)."""
+        x, y, yaw = self.camera_pose()
+        half = self.camera.fov_horizontal_rad / 2.0
+        angles = np.linspace(yaw - half, yaw + half, max(2, rays))
+        reach_m = self.camera.range_m / np.cos(angles - yaw)  # the frustum's far edge is a straight line
+        hits = cast_numpy(
+            (x, y), angles, self.layout.segments, self.people_circles(), float(reach_m.max()), one_sided=True
+        )
+        ranges = np.minimum(hits, reach_m)
+        return [(x, y)] + [
+            (x + r * math.cos(a), y + r * math.sin(a))
+            for a, r in zip(angles.tolist(), ranges.tolist(), strict=True)
+        ]
 
     # Sensors.
     def scan(self, *, beams: int | None = None, noise: bool = True, caster: str = "numpy") -> Scan:

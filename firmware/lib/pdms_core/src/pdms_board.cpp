@@ -247,13 +247,15 @@ bool Board::poll() {
   return true;
 }
 
-void Board::drain_samples() {
+// Kept out of line: inlined into poll() the register pressure made a 1 kHz telemetry iteration take
+// 1.46 ms instead of 1.2 ms on the AVR (measured in simavr).
+__attribute__((noinline)) void Board::drain_samples() {
   uint8_t channel = 0;
   uint16_t raw = 0;
   for (uint16_t i = 0; i < SampleRing::kCapacity && samples_.pop(&channel, &raw); i++) {
     decimator_.add(channel, raw);
-    uint8_t bit = static_cast<uint8_t>(1u << channel);
-    if ((calibration_mask_ & bit) && calibration_count_[channel] < calibration_target_) {
+    if (calibration_mask_ != 0 && (calibration_mask_ & channel_bit(channel)) &&
+        calibration_count_[channel] < calibration_target_) {
       calibration_sum_[channel] += raw;
       calibration_count_[channel]++;
     }
@@ -628,7 +630,7 @@ void Board::send_pending() {
   }
 }
 
-void Board::send_telemetry() {
+__attribute__((noinline)) void Board::send_telemetry() {
   Telemetry t;
   t.timestamp_us = now_us_;
   t.sample_seq = sample_seq_++;
@@ -636,19 +638,22 @@ void Board::send_telemetry() {
   t.fault_flags = fault_flags_;
   t.channel_mask = config_.stream.channel_mask;
   uint16_t fewest = 0xFFFF;
-  for (uint8_t i = 0; i < kChannelCount; i++) {
-    ChannelWindow window = decimator_.take(i);
-    if (window.count != 0 && (t.channel_mask & (1u << i))) {
-      const ChannelConverter& converter = converters_[i];
-      last_mean_[i] = saturate_i16(converter.from_q4(static_cast<int32_t>(mean_q4(window))));
-      if (window.min_count == window.max_count) {  // one sample, or a flat window: one conversion
-        last_min_[i] = last_max_[i] = last_mean_[i];
-      } else {
-        last_min_[i] = saturate_i16(converter.from_count(window.min_count));
-        last_max_[i] = saturate_i16(converter.from_count(window.max_count));
+  uint8_t bit = 1;
+  for (uint8_t i = 0; i < kChannelCount; i++, bit = static_cast<uint8_t>(bit << 1)) {
+    const ChannelWindow& window = decimator_.take(i);
+    if (t.channel_mask & bit) {
+      if (window.count != 0) {
+        const ChannelConverter& converter = converters_[i];
+        last_mean_[i] = saturate_i16(converter.from_q4(static_cast<int32_t>(mean_q4(window))));
+        if (window.min_count == window.max_count) {  // one sample, or a flat window: one conversion
+          last_min_[i] = last_max_[i] = last_mean_[i];
+        } else {
+          last_min_[i] = saturate_i16(converter.from_count(window.min_count));
+          last_max_[i] = saturate_i16(converter.from_count(window.max_count));
+        }
       }
+      if (window.count < fewest) fewest = window.count;
     }
-    if ((t.channel_mask & (1u << i)) && window.count < fewest) fewest = window.count;
     t.mean_milli[i] = last_mean_[i];
     t.min_milli[i] = last_min_[i];
     t.max_milli[i] = last_max_[i];
@@ -701,7 +706,7 @@ void Board::send_device_info(uint16_t request_id) {
 }
 
 template <typename Message>
-bool Board::send(const Message& message, bool is_telemetry) {
+__attribute__((noinline)) bool Board::send(const Message& message, bool is_telemetry) {
   uint8_t frame[kMaxFrameBytes];
   size_t length = encode(message, tx_seq_, frame, sizeof(frame));
   size_t needed = length + (is_telemetry ? kTelemetryReserveBytes : 0);

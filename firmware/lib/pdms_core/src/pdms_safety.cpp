@@ -60,9 +60,10 @@ void OvercurrentMonitor::clear() {
 
 bool OvercurrentMonitor::on_sample(uint8_t channel, uint16_t raw_count, uint32_t now_us) {
   if (channel >= kChannelCount) return false;
-  uint8_t bit = static_cast<uint8_t>(1u << channel);
   int32_t bound = bound_q4_[channel];
-  if (bound == 0 || (tripped_ & bit)) return false;
+  if (bound == 0) return false;  // most channels: no limit, nothing more to do per sample
+  uint8_t bit = channel_bit(channel);
+  if (tripped_ & bit) return false;
   int32_t delta = (static_cast<int32_t>(raw_count) << 4) - zero_q4_[channel];
   if (delta < 0) delta = -delta;
   if (delta < bound) {

@@ -53,7 +53,7 @@ void Decimator::add(uint8_t channel, uint16_t raw_count) {
     complete.sum = raw_count;
     complete.count = 1;
     complete.min_count = complete.max_count = raw_count;
-    complete_mask_ |= static_cast<uint8_t>(1u << channel);
+    complete_mask_ |= channel_bit(channel);
     return;
   }
   ChannelWindow& block = block_[channel];
@@ -63,23 +63,24 @@ void Decimator::add(uint8_t channel, uint16_t raw_count) {
   if (raw_count > block.max_count) block.max_count = raw_count;
   if (block.count >= averaging_) {
     complete_[channel] = block;
-    complete_mask_ |= static_cast<uint8_t>(1u << channel);
+    complete_mask_ |= channel_bit(channel);
     clear(&block);
   }
 }
 
-ChannelWindow Decimator::take(uint8_t channel) {
-  ChannelWindow taken;
-  clear(&taken);
-  if (channel >= kChannelCount) return taken;
-  uint8_t bit = static_cast<uint8_t>(1u << channel);
+const ChannelWindow& Decimator::take(uint8_t channel) {
+  if (channel >= kChannelCount) {
+    clear(&taken_);
+    return taken_;
+  }
+  uint8_t bit = channel_bit(channel);
   if (complete_mask_ & bit) {
     complete_mask_ = static_cast<uint8_t>(complete_mask_ & ~bit);
     return complete_[channel];
   }
-  taken = block_[channel];
+  taken_ = block_[channel];
   clear(&block_[channel]);
-  return taken;
+  return taken_;
 }
 
 uint8_t next_enabled_channel(uint8_t mask, uint8_t current) {

@@ -10,6 +10,12 @@ namespace pdms {
 const uint8_t kChannelCount = 8;  // A0..A7: the only analog inputs the simulator models
 const uint16_t kAdcMaxCount = 1023;
 
+// 1 << channel without the AVR's bit-by-bit shift loop (the per-sample paths use it).
+inline uint8_t channel_bit(uint8_t channel) {
+  static const uint8_t kBits[kChannelCount] = {1, 2, 4, 8, 16, 32, 64, 128};
+  return kBits[channel & (kChannelCount - 1)];
+}
+
 // Single producer (the ADC interrupt) and single consumer (the main loop). Indices are one byte each, so
 // reads and writes of them are atomic on the AVR without disabling interrupts.
 class SampleRing {
@@ -70,13 +76,15 @@ class Decimator {
   void set_averaging(uint8_t samples);
   void reset();
   void add(uint8_t channel, uint16_t raw_count);
-  ChannelWindow take(uint8_t channel);
+  // The window to report for channel (valid until the next add or take of that channel).
+  const ChannelWindow& take(uint8_t channel);
   uint32_t total_samples() const { return total_samples_; }
 
  private:
   static void clear(ChannelWindow* window);
   ChannelWindow block_[kChannelCount];
   ChannelWindow complete_[kChannelCount];
+  ChannelWindow taken_;
   uint8_t complete_mask_;
   uint8_t averaging_;
   uint32_t total_samples_;

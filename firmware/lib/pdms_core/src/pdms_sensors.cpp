@@ -74,18 +74,6 @@ bool ChannelConverter::configure(SensorType type, const Calibration& calibration
   return true;
 }
 
-int32_t ChannelConverter::from_q4(int32_t counts_q4) const {
-  int32_t delta = counts_q4 - zero_q4_;  // within +-16368: fits 16 bits
-  int32_t product;
-  if (scale_q8_ <= 32767 && delta >= -32768 && delta <= 32767) {  // the usual case: a 16 x 16 -> 32-bit multiply, several times cheaper on AVR
-    product = static_cast<int32_t>(static_cast<int16_t>(delta)) * static_cast<int16_t>(scale_q8_);
-  } else {
-    product = delta * scale_q8_;
-  }
-  // Round half away from zero so that symmetric readings stay symmetric.
-  return product >= 0 ? (product + 2048) >> 12 : -((-product + 2048) >> 12);
-}
-
 int32_t ChannelConverter::delta_q4_for(int32_t magnitude_milli) const {
   const int32_t kUnreachableDeltaQ4 = 0x7FFF;  // beyond any 10-bit reading: the limit cannot trip
   if (magnitude_milli <= 0) return 0;

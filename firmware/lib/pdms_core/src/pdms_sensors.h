@@ -38,7 +38,14 @@ class ChannelConverter {
  public:
   ChannelConverter() : zero_q4_(0), scale_q8_(256) {}
   bool configure(SensorType type, const Calibration& calibration);
-  int32_t from_q4(int32_t counts_q4) const;
+  int32_t from_q4(int32_t counts_q4) const {
+    int32_t delta = counts_q4 - zero_q4_;  // a reading is within +-16368: 16 bits
+    if (scale_q8_ <= 32767 && delta >= -32768 && delta <= 32767) {
+      // The usual case: a 16 x 16 -> 32-bit multiply, several times cheaper than 32 x 32 on the AVR.
+      return round_q12(static_cast<int32_t>(static_cast<int16_t>(delta)) * static_cast<int16_t>(scale_q8_));
+    }
+    return round_q12(delta * scale_q8_);
+  }
   int32_t from_count(uint16_t raw_count) const { return from_q4(static_cast<int32_t>(raw_count) << 4); }
   int32_t zero_q4() const { return zero_q4_; }
   int32_t scale() const { return scale_q8_; }
@@ -46,6 +53,10 @@ class ChannelConverter {
   int32_t delta_q4_for(int32_t magnitude_milli) const;
 
  private:
+  // Round half away from zero so that symmetric readings stay symmetric.
+  static int32_t round_q12(int32_t product) {
+    return product >= 0 ? (product + 2048) >> 12 : -((-product + 2048) >> 12);
+  }
   int32_t zero_q4_;
   int32_t scale_q8_;
 };
