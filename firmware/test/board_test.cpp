@@ -163,7 +163,7 @@ TEST(BoardCommands, OutOfRangeAndMalformedCommandsAreNakedWithTheFieldAndChangeN
   EXPECT_TRUE(unknown);
   EXPECT_EQ(rig.levels(), levels);
   // AND a gain that leaves the fixed-point range is refused by the board itself (field 4)
-  rig.send(SetCalibration{14, 4, SensorType::kDivider, 0, 100000000});
+  rig.send(SetCalibration{14, 0, SensorType::kIna169, 0, 1000});  // 1 mV/A: 1.2 A per count
   rig.run_ms(1);
   EXPECT_EQ(rig.nak_for(14).result, ResultCode::kOutOfRange);
   EXPECT_EQ(rig.nak_for(14).field_index, 4);

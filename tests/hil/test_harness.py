@@ -324,3 +324,18 @@ def test_harness_command_line_errors(harness_path: Path, tmp_path: Path) -> None
     )
     assert absent.returncode == 2
     assert re.search(r"cannot read firmware .*none\.elf", absent.stderr)
+
+
+def test_injected_hang_is_cured_by_the_watchdog_reset(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the program kicking its 250 ms watchdog in its main loop
+    WHEN the harness makes the main loop hang (interrupts keep running)
+    THEN the program stops answering, the watchdog resets the chip within ~256 ms, the program boots
+    normally again (the hang does not survive the reset) and reports the watchdog reset cause."""
+    pc = board.hang_main_loop()
+    assert pc > 0
+    assert ask(board, client, "ping", 100_000.0) == ""
+    board.advance_us(200_000.0, client)
+    assert client.take() == b"selftest ready\n"
+    assert [e.fields["by"] for e in board.events("reset")] == ["chip"]
+    assert ask(board, client, "cause") == "cause 08\n"
+    assert ask(board, client, "ping") == "pong\n"

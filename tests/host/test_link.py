@@ -307,3 +307,19 @@ def test_serial_port_is_locked_exclusively(fake: FakeBoard) -> None:
             serial.Serial(str(fake.link), exclusive=True)
     finally:
         transport.close()
+
+
+def test_cli_monitor_once_table(fake: FakeBoard) -> None:
+    """GIVEN a board WHEN `pnav monitor --once` (no --json) THEN a table with every rail and the total."""
+    with RealtimeFake(fake):
+        result = run_pnav("monitor", "--port", str(fake.link), "--once", "--duration", "0.3")
+    assert result.returncode == 0, result.stderr
+    for name in ("motor_24v", "input_12v", "hub_5v", "compute_19v5", "total", "relays: motors=off"):
+        assert name in result.stdout
+    assert "36.00" in result.stdout  # motor_24v: 1.5 A x 24 V
+
+
+def test_cli_profile_without_board_tables(tmp_path: Path) -> None:
+    """GIVEN the TurtleBot profile (no power board tables) WHEN `pnav monitor` THEN exit 2, one line."""
+    result = run_pnav("monitor", "--port", str(tmp_path / "none"), "--profile", "turtlebot_waffle")
+    assert result.returncode == 2 and result.stderr.count("\n") == 1 and "[board] is missing" in result.stderr

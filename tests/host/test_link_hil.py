@@ -322,16 +322,23 @@ def test_cli_record_closes_cleanly_on_sigterm(realtime_virtual: Any, tmp_path: P
 
 
 def test_cli_calibrate_zeroes_and_saves(realtime_virtual: Any, tmp_path: Path) -> None:
-    """GIVEN the virtual board with no current on the rails WHEN `pnav calibrate` THEN it exits 0, the
-    configuration is saved (no unsaved changes) and the ACS712 zeros sit near VCC/2 (511.5 counts)."""
+    """GIVEN the virtual board with no current on the rails WHEN `pnav calibrate --apply-profile`
+    THEN it exits 0, the configuration is saved (no unsaved changes), the ACS712 zeros sit near VCC/2
+    (511.5 counts) and the board holds the profile's failsafe and the motors' overcurrent limit."""
     for rail in INJECTED_A:
         realtime_virtual.set_rail_current(rail, 0.0)
-    result = run_pnav("calibrate", "--port", str(realtime_virtual.link_path), "--samples", "64")
+    result = run_pnav(
+        "calibrate", "--port", str(realtime_virtual.link_path), "--samples", "64", "--apply-profile"
+    )
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["saved"] is True and report["unsaved_changes"] is False
     for channel in ("1", "2", "3"):
         assert report["zero_counts"][channel] == pytest.approx(511.5, abs=2.0)
+    assert report["heartbeat_timeout_ms"] == 500
+    assert report["safe_relay_state"] == 0b1110 and report["boot_relay_state"] == 0b1110
+    assert report["limits"]["0"] == {"threshold_ma": 4500, "duration_ms": 100, "trip_relay_mask": 0b0001}
+    assert report["limits"]["1"]["threshold_ma"] == 0
 
 
 def test_host_that_stops_polling_lets_the_board_fail_safe(virtual: Any, profile: BoardProfile) -> None:

@@ -225,3 +225,13 @@ def test_reader_without_binary_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(PnavError, match="not found"):
         TegrastatsReader(executable=tmp_path / "missing")
     assert os.path.exists(tmp_path)
+
+
+def test_cli_text_rows() -> None:
+    """GIVEN the real lines WHEN `pnav tegrastats FILE` (no --json) THEN one row per sample with the total
+    rail power, then the counts."""
+    result = run_pnav("tegrastats", str(REAL))
+    assert result.returncode == 0
+    lines = result.stdout.splitlines()
+    assert len(lines) == 4 + 1 and lines[-1] == "parsed 4, skipped 0"
+    assert "total=2116mW" in lines[0] and "gpu=0%" in lines[0]

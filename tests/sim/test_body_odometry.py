@@ -97,6 +97,35 @@ def test_yaw_slip_makes_the_robot_turn_less_than_odometry_says(
     assert true_turn / odom_turn == pytest.approx(0.9, rel=1e-3)
 
 
+def test_per_step_slip_has_the_configured_spread(hall: Layout, profile_with: Callable[..., Profile]) -> None:
+    """GIVEN slip N(0.1, 0.02) for translation and N(0.1, 0.03) for rotation WHEN the Donkey drives straight
+    for 1000 steps and then spins for 1000 THEN the per-step ratio of true to odometry motion has mean 0.9
+    (within 4 standard errors) and the configured standard deviations within 10 %: the random part of the
+    drift model, not only its bias."""
+    body = {"slip_mean": 0.1, "slip_std": 0.02, "yaw_slip_mean": 0.1, "yaw_slip_std": 0.03}
+    world = World(hall, profile_with("donkey", body=body), seed=8, people=0)
+    forward, spin = [8.0] * 4, world.kinematics.wheel_speeds(Twist(0.0, 0.0, 1.0))
+    for speeds, std in ((forward, 0.02), (spin, 0.03)):
+        ratios = []
+        for _ in range(1000):
+            before, odom_before = world.true_pose, world.odometry.pose
+            world.set_wheel_speeds(speeds)
+            world.step()
+            after, odom_after = world.true_pose, world.odometry.pose
+            if speeds is forward:
+                true_m = math.hypot(after[0] - before[0], after[1] - before[1])
+                ratios.append(
+                    true_m / math.hypot(odom_after[0] - odom_before[0], odom_after[1] - odom_before[1])
+                )
+            else:
+                true_rad = (after[2] - before[2] + math.pi) % (2 * math.pi) - math.pi
+                odom_rad = (odom_after[2] - odom_before[2] + math.pi) % (2 * math.pi) - math.pi
+                ratios.append(true_rad / odom_rad)
+        values = np.array(ratios)
+        assert values.mean() == pytest.approx(0.9, abs=4 * std / math.sqrt(values.size))
+        assert values.std() == pytest.approx(std, rel=0.1)
+
+
 def test_mecanum_body_moves_sideways(hall: Layout, profile_with: Callable[..., Profile]) -> None:
     """GIVEN the Donkey's mecanum body WHEN the wheels are set for a pure left translation THEN it moves
     along +y without turning or moving forward."""

@@ -12,6 +12,7 @@ from pnav.profile import Profile
 from pnav_sim.world import World, load_layout
 from pnav_sim.world.layouts import Layout, PersonSpec
 from pnav_sim.world.lidar import cast_numpy, lidar_from_profile
+from pnav_sim.world.loop import run_loop
 
 
 def room_ranges(sensor_x: float, sensor_y: float, angles: np.ndarray, size_m: float = 4.0) -> np.ndarray:
@@ -125,3 +126,21 @@ def test_lidar_profile_errors_name_the_key(profile_with: Callable[..., Profile])
         lidar_from_profile(profile_with("turtlebot_waffle", lidar={"rate_hz": 40.0}))
     with pytest.raises(Exception, match=r"lidar\.colour"):
         lidar_from_profile(profile_with("turtlebot_waffle", lidar={"colour": "red"}))
+
+
+@pytest.mark.parametrize("rate_hz", [5.0, 7.0, 12.5, 20.0])
+def test_scans_come_at_the_configured_rate(rate_hz: float, profile_with: Callable[..., Profile]) -> None:
+    """GIVEN a LiDAR rate anywhere in the RPLiDAR's 5..20 Hz (also rates that are no whole number of 10 ms
+    world steps) WHEN the loop runs for 4 s THEN it scans 4 s x rate times, each scan no later than one
+    world step after it was due, and the summary reports the rate and the count."""
+    profile = profile_with("turtlebot_waffle", lidar={"rate_hz": rate_hz})
+    result = run_loop(load_layout("turtlebot3"), profile, seconds=4.0, people=0, localize=False)
+    times = np.array(result.scan_times_s)
+    expected = round(4.0 * rate_hz)
+    assert times.size == expected == len(result.trajectory)
+    due = np.arange(1, expected + 1) / rate_hz
+    assert np.all(times >= due - 1e-9)
+    assert np.all(times - due < 0.01 + 1e-9)
+    assert result.summary["lidar"] == {"rate_hz": rate_hz, "scans": expected}
+    with pytest.raises(Exception, match=r"lidar\.rate_hz"):
+        lidar_from_profile(profile_with("turtlebot_waffle", lidar={"rate_hz": 4.9}))

@@ -83,7 +83,7 @@ def test_mecanum_body_tracks_with_the_omni_model(donkey: Profile) -> None:
 def test_particle_count_and_beams_change_at_run_time(turtlebot3: Layout, waffle: Profile) -> None:
     """GIVEN a running filter with a listener WHEN max_particles is set to 3000 and later 500, and beams to
     20 THEN the next updates carry (and publish) that many particles and use at most that many beams;
-    out-of-range values are refused."""
+    values outside pNav's [500, 3000] are refused and leave the filter as it was."""
     world = World(turtlebot3, waffle, seed=1, people=0)
     mcl = mcl_for(world, max_particles=500, beams=60, seed=1)
     mcl.initialise_gaussian(world.true_pose, 0.1, 0.05)
@@ -102,9 +102,10 @@ def test_particle_count_and_beams_change_at_run_time(turtlebot3: Layout, waffle:
     drive_with_mcl(world, mcl, 1.0)
     assert mcl.particles.shape == (500, 3) and mcl.max_particles == 500
     assert 10 < mcl.last_beams_used <= 20
-    for bad in (20, 3001):
-        with pytest.raises(PnavError, match="max_particles"):
+    for bad in (499, 3001):
+        with pytest.raises(PnavError, match=rf"max_particles = {bad} is out of range; use 500\.\.3000"):
             mcl.set_max_particles(bad)
+        assert mcl.max_particles == 500
     with pytest.raises(PnavError, match="beams"):
         mcl.set_beams(0)
 

@@ -99,6 +99,16 @@ def test_run_writes_a_valid_rerun_recording(tmp_path: Path, capsys: pytest.Captu
         (["sim", "run", "--world", "office", "--seconds", "1", "--profile", "nobody"], "profile nobody"),
         (["sim", "run", "--world", "office", "--seconds", "1", "--people", "-1"], "people = -1"),
         (["sim", "run", "--world", "office", "--seconds", "1", "--beams", "0"], "beams = 0"),
+        (["sim", "run", "--world", "moon", "--seconds", "1"], "unknown world 'moon'; use one of turtlebot3"),
+        (["sim", "render", "--world", "moon", "--out", "x.png"], "unknown world 'moon'"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--seed", "-1"], "seed -1 is negative"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--people", "100000"], "use 0..50 people"),
+        (["sim", "run", "--world", "office", "--seconds", "1", "--particles", "3001"], "--particles 3001"),
+        (["sim", "render", "--world", "office", "--out", "x.png", "--seconds", "-2"], "--seconds -2"),
+        (
+            ["sim", "render", "--map", str(TEST_MAP_YAML), "--out", "x.png", "--seconds", "3"],
+            "has no waypoint loop",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(
@@ -109,6 +119,43 @@ def test_bad_input_exits_2_with_one_line(
     error = capsys.readouterr().err.strip()
     assert error.startswith("pnav sim: error:") and message in error
     assert "\n" not in error and ";" in error
+
+
+@pytest.mark.parametrize("command", ["render", "run"])
+def test_an_unwritable_output_fails_before_the_run(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """GIVEN an output path below a regular file (unwritable even for root) WHEN render or run is asked to
+    write there THEN it exits 2 at once with one line naming the flag and the path, and leaves no file."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    if command == "render":
+        argv = ["sim", "render", "--world", "office", "--out", str(blocker / "x.png"), "--seconds", "600"]
+    else:
+        argv = ["sim", "run", "--world", "office", "--seconds", "600", "--record", str(blocker / "x.rrd")]
+    assert main(argv) == 2
+    error = capsys.readouterr().err.strip()
+    flag = "--out" if command == "render" else "--record"
+    assert (
+        error
+        == f"pnav sim: error: {flag} {blocker}/x.{'png' if command == 'render' else 'rrd'} cannot be "
+        + (f"written ({blocker} is a file); give a path in a folder")
+    )
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_help_lists_the_worlds(capsys: pytest.CaptureFixture[str]) -> None:
+    """GIVEN `pnav sim run --help` and `pnav sim render --help` WHEN printed THEN each names every built-in
+    world (the names the command accepts are the layouts' own)."""
+    from pnav.commands.sim import WORLDS
+    from pnav_sim.world.layouts import BUILTIN
+
+    assert WORLDS == tuple(BUILTIN)
+    for action in ("run", "render"):
+        with pytest.raises(SystemExit) as leave:
+            main(["sim", action, "--help"])
+        assert leave.value.code == 0
+        assert "turtlebot3, office, warehouse" in capsys.readouterr().out
 
 
 def test_the_command_runs_as_a_program(tmp_path: Path) -> None:

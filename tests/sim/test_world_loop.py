@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from pnav.errors import PnavError
 from pnav.profile import Profile
 from pnav_sim.world import World, load_layout
 from pnav_sim.world.loop import run_loop
+from pnav_sim.world.world import PERSON_STUCK_S
 
 
 def test_same_seed_same_run_and_another_seed_differs(waffle: Profile) -> None:
@@ -51,6 +54,31 @@ def test_people_walk_their_routes_and_are_seen(donkey: Profile) -> None:
         np.abs(np.hypot(points[:, 0] - x, points[:, 1] - y) - r).min() for x, y, r in world.people_circles()
     ]
     assert min(gaps) < 1e-3
+
+
+@pytest.mark.parametrize(("name", "profile_name"), [("turtlebot3", "turtlebot_waffle"), ("office", "donkey")])
+def test_nobody_stands_still_around_a_parked_robot(
+    name: str, profile_name: str, profile_with: Callable[..., Profile]
+) -> None:
+    """GIVEN a built-in world with its people and a robot parked at the loop's start (on their way)
+    WHEN 40 s pass THEN no person stays within 0.1 m of one place for a second longer than the stuck
+    timeout (they walk around the robot, past each other, and give up an unreachable target instead of
+    blocking for good), and none ever overlaps the robot's body."""
+    world = World(load_layout(name), profile_with(profile_name), seed=0)
+    robot_x, robot_y, _ = world.true_pose
+    history = []
+    for _ in range(200):
+        world.step(20)
+        people = world.people_circles()
+        history.append(people[:, :2].copy())
+        gaps = np.hypot(people[:, 0] - robot_x, people[:, 1] - robot_y) - people[:, 2]
+        assert gaps.min() > min(world.body_spec.length_m, world.body_spec.width_m) / 2 - 0.02
+    track = np.array(history)  # samples every 0.2 s: (time, person, xy)
+    window = round((PERSON_STUCK_S + 1.0) / 0.2)
+    for start in range(track.shape[0] - window):
+        spread_m = np.hypot(*(track[start : start + window] - track[start]).transpose(2, 0, 1)).max(axis=0)
+        assert spread_m.shape == (4,)
+        assert spread_m.min() >= 0.1, (start * 0.2, spread_m)
 
 
 def test_controller_completes_loops_in_every_world(waffle: Profile, donkey: Profile) -> None:

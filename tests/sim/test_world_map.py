@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pnav.profile import Profile
+from pnav_sim.world import World
 from pnav_sim.world.layouts import BUILTIN, from_map, load_layout
 from pnav_sim.world.mapfile import MapError, grid_rectangles, load_ros_map, rasterise, wall_segments
 
@@ -71,9 +73,30 @@ def test_builtin_layouts_have_free_waypoint_loops(name: str) -> None:
     for (ax, ay), (bx, by) in itertools.pairwise(loop):
         for s in np.linspace(0.0, 1.0, 25):
             assert layout.grid.is_free(ax + s * (bx - ax), ay + s * (by - ay)), (name, ax, ay, bx, by, s)
+    clearance_m = layout.grid.clearance_m()
     for person in layout.people:
         assert layout.grid.is_free(*person.start)
+        route = [*person.route, person.route[0]] if person.route else []
+        for (ax, ay), (bx, by) in itertools.pairwise(route):
+            for s in np.linspace(0.0, 1.0, 40):
+                row, column = layout.grid.cell_of(ax + s * (bx - ax), ay + s * (by - ay))
+                assert clearance_m[row, column] >= person.radius_m, (name, person.start, s)
     assert len(layout.people) >= 4
+
+
+def test_a_map_without_a_start_pose_starts_the_robot_clear_of_walls(waffle: Profile) -> None:
+    """GIVEN the TurtleBot3 SLAM map (whose pillars are hollow rings of cells) without a start pose
+    WHEN a world is made from it THEN the robot starts at least 0.35 m from any occupied cell (not inside a
+    pillar) near the middle of the arena, and driving a little touches nothing."""
+    layout = from_map(TEST_MAP_YAML)
+    x, y, _ = layout.start_pose
+    row, column = layout.grid.cell_of(x, y)
+    assert layout.grid.clearance_m()[row, column] >= 0.35
+    assert math.hypot(x, y) < 1.0
+    world = World(layout, waffle, people=0)
+    world.set_wheel_speeds([2.0, 2.0])
+    world.step(40)
+    assert world.contact_steps == 0
 
 
 def test_unknown_world_names_the_choices() -> None:

@@ -21,6 +21,12 @@ def register(subparsers: Any) -> None:
         "--samples", type=int, default=256, help="conversions averaged per channel (16..4096)"
     )
     parser.add_argument("--no-save", action="store_true", help="apply the zeros but do not write the EEPROM")
+    parser.add_argument(
+        "--apply-profile",
+        action="store_true",
+        help="also send the profile's failsafe (heartbeat timeout, safe and boot relay states) and "
+        "overcurrent limits before saving",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -33,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
     board = open_board(args)
     try:
         board.calibrate_zero(sample_count=args.samples)
+        if args.apply_profile:
+            board.apply_profile_safety()
         if not args.no_save:
             board.save_config()
         config, channels = board.get_config()
@@ -42,6 +50,18 @@ def run(args: argparse.Namespace) -> int:
                 {
                     "saved": not args.no_save,
                     "unsaved_changes": config.unsaved_changes,
+                    "heartbeat_timeout_ms": config.heartbeat_timeout_ms,
+                    "safe_relay_state": config.safe_relay_state,
+                    "boot_relay_state": config.boot_relay_state,
+                    "limits": {
+                        str(channel.channel): {
+                            "threshold_ma": channel.threshold_ma,
+                            "duration_ms": channel.duration_ms,
+                            "trip_relay_mask": channel.trip_relay_mask,
+                        }
+                        for channel in channels
+                        if channel.channel in current
+                    },
                     "zero_counts": {
                         str(channel.channel): channel.zero_counts_x16 / 16.0
                         for channel in channels

@@ -61,6 +61,10 @@ def _table(snapshot: dict[str, Any]) -> Any:
         f"crc {link['crc_errors']} gaps {link['sequence_gaps']} lost {link['telemetry_lost']} "
         f"reconnects {link['reconnects']} resets {link['board_resets']}"
     )
+    if snapshot["profile_mismatches"]:
+        table.caption += "\nprofile and board disagree: " + "; ".join(snapshot["profile_mismatches"])
+    if snapshot["last_error"]:
+        table.caption += f"\nlast link error: {snapshot['last_error']}"
     return table
 
 

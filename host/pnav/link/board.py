@@ -9,7 +9,7 @@ stops polling lets the board fall back to its relay safe states, which is the po
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -219,6 +219,15 @@ class Board:
                 return True
             if self.clock.now_s() >= deadline_s or self.core.state is LinkState.REFUSED:
                 return predicate()
+            self.clock.sleep_s(self.poll_s)
+
+    def samples(self, duration_s: float) -> Iterator[BoardSample]:
+        """The telemetry windows as they arrive, for duration_s of the clock (the link stays alive)."""
+        deadline_s = self.clock.now_s() + duration_s
+        while self.clock.now_s() < deadline_s:
+            for event in self.poll():
+                if isinstance(event, TelemetryReceived):
+                    yield event.sample
             self.clock.sleep_s(self.poll_s)
 
     def run_for(self, duration_s: float) -> None:

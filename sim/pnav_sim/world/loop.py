@@ -25,6 +25,7 @@ MAX_SECONDS = 3600.0
 class LoopResult:
     summary: dict[str, Any]
     trajectory: list[Pose] = field(default_factory=list)  # true pose at each scan
+    scan_times_s: list[float] = field(default_factory=list)
     estimates: list[Pose] = field(default_factory=list)
     world: World | None = None
     mcl: MonteCarloLocalization | None = None
@@ -77,7 +78,9 @@ def run_loop(
         beams=beams if localize else None,
         scan_hz=world.lidar.rate_hz,
     )
-    steps_per_scan = max(1, round(1.0 / (world.lidar.rate_hz * world.step_s)))
+    scan_period_s = 1.0 / world.lidar.rate_hz
+    next_scan_s = scan_period_s
+    last_scan_s = 0.0
     total_steps = round(seconds / world.step_s)
     result = LoopResult({}, world=world, mcl=mcl)
     position_errors: list[float] = []
@@ -89,12 +92,16 @@ def run_loop(
             world.set_wheel_speeds(controller.command(steer_pose, last_scan))
             world.step()
             steer_pose = mcl.estimate(world.odometry.pose).pose if mcl is not None else world.true_pose
-            if world.steps % steps_per_scan:
+            # Scans on the sensor's own schedule (any rate, each at the first step at or after it is due).
+            if world.time_s < next_scan_s - 1e-9:
                 continue
+            next_scan_s += scan_period_s
             scan = world.scan()
             last_scan = scan
+            result.scan_times_s.append(scan.timestamp_s)
             if meter is not None:
-                meter.step(steps_per_scan * world.step_s)
+                meter.step(scan.timestamp_s - last_scan_s)
+            last_scan_s = scan.timestamp_s
             truth = world.true_pose
             result.trajectory.append(truth)
             estimate: Pose | None = None
@@ -117,6 +124,7 @@ def run_loop(
         result.summary = _summary(
             world, controller, start_pose, seconds, seed, position_errors, yaw_errors, mcl
         )
+        result.summary["lidar"] = {"rate_hz": world.lidar.rate_hz, "scans": len(result.scan_times_s)}
         if meter is not None:
             result.summary["jetson"] = meter.summary()
     finally:

@@ -1,0 +1,181 @@
+"""The sans-I/O link core alone: fed frames made by the real pnav.protocol encoder and explicit times
+(no port, no thread), so each timing rule of the link is checked exactly."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pnav import protocol as wire
+from pnav.link.core import (
+    BoardReset,
+    CommandFinished,
+    Connected,
+    LinkCore,
+    LinkLost,
+    LinkSettings,
+    LinkState,
+)
+
+
+class Peer:
+    """Encodes board frames with consecutive sequence numbers and decodes what the core sent."""
+
+    def __init__(self) -> None:
+        self.seq = 0
+        self.decoder = wire.FrameDecoder()
+
+    def frame(self, message: Any) -> bytes:
+        self.seq = (self.seq + 1) & 0xFF
+        return wire.encode_frame(message, self.seq)
+
+    def sent(self, core: LinkCore) -> list[Any]:
+        return [frame.message for frame in self.decoder.feed(core.take_output())]
+
+
+def device_info(request_id: int, channels: int = 2) -> Any:
+    return wire.DeviceInfo(
+        request_id=request_id,
+        protocol_version=wire.PROTOCOL_VERSION,
+        definition_hash=wire.DEFINITION_HASH,
+        reset_cause=wire.ResetCause.POWER_ON,
+        channel_count=channels,
+        relay_count=0,
+        board_name="core",
+    )
+
+
+def handshake_answer(peer: Peer, request_id: int, channels: int = 2, send_channels: int = 2) -> bytes:
+    data = peer.frame(device_info(request_id, channels))
+    for index in range(send_channels):
+        data += peer.frame(wire.ChannelInfo(request_id=request_id, channel=index, rail_name=f"ch{index}"))
+    return data + peer.frame(wire.Ack(request_id=request_id, command_id=wire.MsgId.HELLO))
+
+
+def connect(core: LinkCore, peer: Peer, now_s: float = 0.0) -> None:
+    core.open(now_s)
+    (hello,) = peer.sent(core)
+    core.receive(handshake_answer(peer, hello.request_id), now_s)
+    (stream,) = peer.sent(core)
+    assert isinstance(stream, wire.ConfigureStream)
+    core.receive(
+        peer.frame(wire.Ack(request_id=stream.request_id, command_id=wire.MsgId.CONFIGURE_STREAM)), now_s
+    )
+    assert core.connected
+
+
+def test_incomplete_handshake_is_asked_again() -> None:
+    """GIVEN a handshake answer that lost one CHANNEL_INFO WHEN the ACK arrives THEN the core does not
+    connect, and after handshake_timeout_s it sends a new HELLO with a new request id."""
+    core, peer = LinkCore(), Peer()
+    core.open(0.0)
+    (hello,) = peer.sent(core)
+    core.receive(handshake_answer(peer, hello.request_id, channels=2, send_channels=1), 0.01)
+    assert core.state is LinkState.HANDSHAKING and peer.sent(core) == []
+    core.tick(0.49)
+    assert peer.sent(core) == []
+    core.tick(0.51)
+    (again,) = peer.sent(core)
+    assert isinstance(again, wire.Hello) and again.request_id != hello.request_id
+
+
+def test_nak_out_of_range_fails_the_command_with_its_field() -> None:
+    """GIVEN a connected core WHEN the board NAKs a command out_of_range on field 1
+    THEN the command is done, not ok, and its description names the result and the field."""
+    core, peer = LinkCore(), Peer()
+    connect(core, peer)
+    command = core.submit(lambda rid: wire.SetLimits(request_id=rid, channel=0, duration_ms=5), "SET_LIMITS")
+    core.tick(0.01)
+    (sent,) = [m for m in peer.sent(core) if isinstance(m, wire.SetLimits)]
+    core.receive(
+        peer.frame(
+            wire.Nak(
+                request_id=sent.request_id,
+                command_id=wire.MsgId.SET_LIMITS,
+                result=wire.ResultCode.OUT_OF_RANGE,
+                field_index=1,
+            )
+        ),
+        0.02,
+    )
+    assert command.done and not command.ok
+    assert command.describe() == "SET_LIMITS refused by the board: out_of_range (field 1)"
+    assert any(isinstance(event, CommandFinished) for event in core.take_events())
+
+
+def test_busy_is_resent_later_with_a_new_request_id() -> None:
+    """GIVEN a board that answers busy WHEN busy_retry_s passes THEN the command goes out again with a
+    new request id (the board asks for one), and its ACK completes it."""
+    core, peer = LinkCore(LinkSettings(busy_retry_s=0.1)), Peer()
+    connect(core, peer)
+    command = core.submit(lambda rid: wire.SaveConfig(request_id=rid), "SAVE_CONFIG")
+    core.tick(0.0)
+    (first,) = [m for m in peer.sent(core) if isinstance(m, wire.SaveConfig)]
+    nak = wire.Nak(
+        request_id=first.request_id,
+        command_id=wire.MsgId.SAVE_CONFIG,
+        result=wire.ResultCode.BUSY,
+        field_index=wire.NO_FIELD,
+    )
+    core.receive(peer.frame(nak), 0.01)
+    core.tick(0.05)
+    assert [m for m in peer.sent(core) if isinstance(m, wire.SaveConfig)] == []
+    core.tick(0.12)
+    (second,) = [m for m in peer.sent(core) if isinstance(m, wire.SaveConfig)]
+    assert second.request_id != first.request_id
+    core.receive(peer.frame(wire.Ack(request_id=second.request_id, command_id=wire.MsgId.SAVE_CONFIG)), 0.13)
+    assert command.ok
+
+
+def test_unanswered_command_is_retried_then_the_link_is_lost() -> None:
+    """GIVEN a board that never answers a command WHEN it times out 1 + command_retries times
+    THEN the same request id went out each time, the command fails and the link is reported lost."""
+    settings = LinkSettings(command_timeout_s=0.2, command_retries=3, stall_timeout_s=100.0)
+    core, peer = LinkCore(settings), Peer()
+    connect(core, peer)
+    command = core.submit(lambda rid: wire.GetConfig(request_id=rid), "GET_CONFIG")
+    request_ids = []
+    now_s = 0.0
+    for _ in range(100):
+        core.tick(now_s)
+        request_ids += [m.request_id for m in peer.sent(core) if isinstance(m, wire.GetConfig)]
+        if command.done:
+            break
+        now_s += 0.05
+    assert len(request_ids) == 4 and len(set(request_ids)) == 1
+    assert command.done and not command.ok and "no answer after 4 attempts" in command.error
+    assert core.state is LinkState.DISCONNECTED
+    assert any(isinstance(event, LinkLost) for event in core.take_events())
+
+
+def test_heartbeats_follow_the_period() -> None:
+    """GIVEN a connected core WHEN ticked every 10 ms for 1 s THEN it sent 10 HEARTBEATs."""
+    core, peer = LinkCore(LinkSettings(heartbeat_period_s=0.1)), Peer()
+    connect(core, peer)
+    heartbeats = 0
+    for step in range(1, 101):
+        now_s = step * 0.01
+        core.receive(peer.frame(wire.Status(link_state=wire.LinkState.CONNECTED)), now_s)
+        core.tick(now_s)
+        heartbeats += sum(isinstance(m, wire.Heartbeat) for m in peer.sent(core))
+    assert heartbeats == 10
+
+
+def test_board_that_forgot_the_host_is_handshaken_again() -> None:
+    """GIVEN a connected core WHEN STATUS says the board is in failsafe THEN a new HELLO goes out (a
+    re-handshake, not counted as a reset); WHEN sample_seq goes backwards THEN a reset is counted."""
+    core, peer = LinkCore(), Peer()
+    connect(core, peer)
+    core.take_events()
+    core.receive(peer.frame(wire.Status(link_state=wire.LinkState.FAILSAFE)), 0.1)
+    assert core.state is LinkState.HANDSHAKING and core.counters.rehandshakes == 1
+    (hello,) = peer.sent(core)
+    core.receive(handshake_answer(peer, hello.request_id), 0.2)
+    (stream,) = peer.sent(core)
+    core.receive(
+        peer.frame(wire.Ack(request_id=stream.request_id, command_id=wire.MsgId.CONFIGURE_STREAM)), 0.2
+    )
+    assert any(isinstance(event, Connected) for event in core.take_events())
+    for seq in (100, 101, 5):
+        core.receive(peer.frame(wire.Telemetry(timestamp_us=seq * 1000, sample_seq=seq, channel_mask=1)), 0.3)
+    assert core.counters.board_resets == 1
+    assert any(isinstance(event, BoardReset) for event in core.take_events())
