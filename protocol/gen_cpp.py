@@ -422,9 +422,10 @@ DECODER = """\
 // Streaming frame decoder: feed every received byte to push(). It decodes COBS on the fly into a buffer of
 // kMaxDecodedBytes, and at each 0x00 delimiter checks, in this order: COBS, length, message id, CRC,
 // protocol version, payload (length and ranges). kFrame means all passed; then msg_id(), seq(), payload()
-// and payload_length() describe the frame until the next push(). After kBadPayload they describe the
-// rejected frame too (its CRC was good), so a board can NAK it with the request id. Sequence gaps are
-// counted here, per direction (the direction is the message's), for frames that passed every check.
+// and payload_length() describe the frame until the next push(). After kBadPayload and kBadVersion they
+// describe the rejected frame too (its CRC was good), so a board can NAK it with the request id, and
+// version() is the version the peer speaks. Sequence gaps are counted here, per direction (the
+// direction is the message's), for frames that passed every check.
 class FrameDecoder {
  public:
   enum class Event : uint8_t {

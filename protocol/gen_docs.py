@@ -3,12 +3,24 @@
 from __future__ import annotations
 
 import re
+import zlib
 
 from gen_python import _crc_init
-from pdms_model import FRAME_OVERHEAD_BYTES, Model
+from gen_vectors import ref_cobs_encode, ref_crc16, ref_payload
+from pdms_model import (
+    CRC_BYTES,
+    FRAME_OVERHEAD_BYTES,
+    HEADER_BYTES,
+    Model,
+    crc_extra_text,
+    definition_text,
+)
 
 SKELETON = """\
 # PDMS wire protocol
+
+<!-- BEGIN GENERATED: example -->
+<!-- END GENERATED: example -->
 
 <!-- BEGIN GENERATED: constants -->
 <!-- END GENERATED: constants -->
@@ -45,12 +57,71 @@ def _constants(model: Model) -> str:
         "Largest encoded frame with its delimiter. |",
         f"| `MAX_HOST_FRAME_BYTES` / `kMaxHostFrameBytes` | {model.max_host_frame_bytes_actual} | "
         f"Largest host->board frame (limit {model.max_host_frame_bytes}: the Mega's RX ring). |",
+        f"| `MAX_ENCODED_BYTES` / `kMaxEncodedBytes` | {model.max_frame_bytes - 1} | "
+        "Longest encoded frame without its delimiter: one more byte before a 0x00 is an overrun. |",
+        f"| - / `kMaxDecodedBytes` | {HEADER_BYTES + model.max_payload_bytes + CRC_BYTES} | "
+        "Longest body (header + payload + CRC): the C++ decoder's buffer. |",
     ]
     for c in model.constants:
         from pdms_model import camel_to_k
 
         rows.append(f"| `{c.name.upper()}` / `{camel_to_k(c.name)}` | {c.value} | {_cell(c.doc)} |")
     return "\n".join(rows) + "\n"
+
+
+EXAMPLE_MESSAGE = "SET_RELAYS"
+EXAMPLE_SEQ = 0
+EXAMPLE_FIELDS = {"request_id": 1, "relay_mask": 0x03, "relay_state": 0x01}
+
+
+def _hex(data: bytes) -> str:
+    return " ".join(f"{b:02X}" for b in data)
+
+
+def _example(model: Model) -> str:
+    """A frame worked through step by step with the plain reference code of gen_vectors.py."""
+    m = model.messages_by_name[EXAMPLE_MESSAGE]
+    text = crc_extra_text(m)
+    crc32 = zlib.crc32(text.encode())
+    init = ref_crc16(bytes((m.crc_extra,)))
+    header = bytes((model.version, m.id, EXAMPLE_SEQ))
+    payload = ref_payload(m, EXAMPLE_FIELDS)
+    crc = ref_crc16(header + payload, init)
+    body = header + payload + bytes((crc >> 8, crc & 0xFF))
+    frame = ref_cobs_encode(body) + b"\0"
+    fields = ", ".join(f"{name} = 0x{value:02X}" for name, value in EXAMPLE_FIELDS.items())
+    definition = definition_text(model)
+    check = ref_crc16(b"123456789")
+    lines = [
+        f"{m.name} with {fields}, seq {EXAMPLE_SEQ}. Its CRC_EXTRA text is",
+        f"`{text}`; the CRC-32 (zlib/IEEE) of it is `0x{crc32:08X}`, and the XOR of",
+        f"that value's four bytes is CRC_EXTRA `0x{m.crc_extra:02X}`.",
+        "",
+        "| Step | Bytes (hex) |",
+        "|---|---|",
+        f"| CRC init = CRC-16/CCITT-FALSE of the one byte CRC_EXTRA | `0x{init:04X}` |",
+        f"| header: version, msg_id, seq | `{_hex(header)}` |",
+        f"| payload (little-endian fields) | `{_hex(payload)}` |",
+        f"| CRC-16 from the init over header + payload | `0x{crc:04X}`, big-endian: `{_hex(body[-2:])}` |",
+        f"| body | `{_hex(body)}` |",
+        f"| COBS(body), then the delimiter: the frame on the wire | `{_hex(frame)}` |",
+        "",
+        "CRC-16/CCITT-FALSE: poly 0x1021, MSB first, not reflected, no final xor; from init 0xFFFF, the",
+        f"check value of the ASCII bytes `123456789` is `0x{check:04X}`.",
+        "(Python: `binascii.crc_hqx(data, init)`).",
+        "",
+        "`DEFINITION_HASH` is the CRC-32 (zlib/IEEE) of this text, UTF-8, lines joined by `\\n`, no final",
+        f"newline (`0x{zlib.crc32(definition.encode()):08X}`):",
+        "",
+        "<details><summary>canonical definition text</summary>",
+        "",
+        "```text",
+        definition,
+        "```",
+        "",
+        "</details>",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def _enums(model: Model) -> str:
@@ -122,7 +193,12 @@ def _messages(model: Model) -> str:
 
 
 def render(model: Model, current: str) -> str:
-    regions = {"constants": _constants(model), "enums": _enums(model), "messages": _messages(model)}
+    regions = {
+        "example": _example(model),
+        "constants": _constants(model),
+        "enums": _enums(model),
+        "messages": _messages(model),
+    }
 
     def replace(match: re.Match[str]) -> str:
         name = match.group(2)

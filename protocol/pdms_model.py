@@ -340,12 +340,31 @@ def _parse_field(raw: dict[str, Any], enums: dict[str, Enum], where: str) -> Fie
     )
 
 
-def _canonical_fields(message: Message) -> str:
-    return ";".join(f"{f.name}:{f.type_text()}" for f in message.fields)
+def crc_extra_text(message: Message) -> str:
+    """What CRC_EXTRA hashes: `NAME|field:type;field:type...` (types as in type_text())."""
+    return f"{message.name}|" + ";".join(f"{f.name}:{f.type_text()}" for f in message.fields)
 
 
-def _fold8(value: int) -> int:
+def fold8(value: int) -> int:
+    """XOR of the four bytes of a 32-bit value: CRC_EXTRA is fold8(crc32(crc_extra_text))."""
     return (value ^ (value >> 8) ^ (value >> 16) ^ (value >> 24)) & 0xFF
+
+
+def definition_text(model: Model) -> str:
+    """What DEFINITION_HASH hashes (crc32 of this text, UTF-8): one line for the version, one per enum in
+    definition order, one per message in id order."""
+    lines = [f"version={model.version}"]
+    for enum in model.enums.values():
+        lines.append(
+            f"enum {enum.name}:{enum.type}:{int(enum.flags)}:"
+            + ",".join(f"{v.name}={v.value}" for v in enum.values)
+        )
+    for message in sorted(model.messages, key=lambda m: m.id):
+        lines.append(
+            f"msg {message.id}:{message.name}:{message.direction}:"
+            + ";".join(f"{f.name}:{f.type_text()}:{f.lo}..{f.hi}" for f in message.fields)
+        )
+    return "\n".join(lines)
 
 
 def load_model(path: Path) -> Model:
@@ -418,20 +437,9 @@ def load_model(path: Path) -> Model:
         raise _fail(str(path), "constant no_field = 255 is required (the codecs' 'no bad field' index)")
     model = Model(version, max_host, constants, enums, messages, source=str(path))
     for message in messages:
-        message.crc_extra = _fold8(zlib.crc32(f"{message.name}|{_canonical_fields(message)}".encode()))
+        message.crc_extra = fold8(zlib.crc32(crc_extra_text(message).encode()))
         model.messages_by_name[message.name] = message
-    canonical = [f"version={version}"]
-    for enum in enums.values():
-        canonical.append(
-            f"enum {enum.name}:{enum.type}:{int(enum.flags)}:"
-            + ",".join(f"{v.name}={v.value}" for v in enum.values)
-        )
-    for message in sorted(messages, key=lambda m: m.id):
-        canonical.append(
-            f"msg {message.id}:{message.name}:{message.direction}:"
-            + ";".join(f"{f.name}:{f.type_text()}:{f.lo}..{f.hi}" for f in message.fields)
-        )
-    model.definition_hash = zlib.crc32("\n".join(canonical).encode())
+    model.definition_hash = zlib.crc32(definition_text(model).encode())
     if model.max_host_frame_bytes_actual > max_host:
         raise _fail(
             str(path),

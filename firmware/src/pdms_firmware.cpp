@@ -4,9 +4,9 @@
 #include <avr/eeprom.h>
 #include <avr/io.h>
 #include <avr/wdt.h>
-#include <util/delay.h>
 #include <string.h>
 #include <util/atomic.h>
+#include <util/delay.h>
 
 #include "pdms_board.h"
 #include "pdms_version.h"
@@ -44,14 +44,15 @@ uint8_t reset_cause_bits() {
 }
 
 // ---- UART0: interrupt-driven rings; the Arduino HardwareSerial rings (64 bytes) are too small
-// One-byte indices keep the per-byte interrupt short (it runs 100,000 times a second at 1 Mbaud) and
-// need no interrupt lock to read. 255 bytes queue ~2.5 ms of the line; the board never waits on it.
+// One-byte indices keep the per-byte interrupt short (it runs 100,000 times a second at 1 Mbaud)
+// and need no interrupt lock to read. 255 bytes queue ~2.5 ms of the line; the board never waits on
+// it.
 const uint16_t kTxRingBytes = 256;
 const uint8_t kRxRingBytes = 128;  // power of two
 
 uint8_t g_tx_ring[kTxRingBytes];  // plain memory: only the indices are shared flags
-volatile uint8_t g_tx_head = 0;  // written by the main loop
-volatile uint8_t g_tx_tail = 0;  // written by the UDRE interrupt
+volatile uint8_t g_tx_head = 0;   // written by the main loop
+volatile uint8_t g_tx_tail = 0;   // written by the UDRE interrupt
 volatile uint8_t g_rx_ring[kRxRingBytes];
 volatile uint8_t g_rx_head = 0;  // written by the RX interrupt
 volatile uint8_t g_rx_tail = 0;  // written by the main loop
@@ -99,14 +100,14 @@ class UartLink : public pdms::ByteStream {
   bool tx_idle() { return g_tx_tail == g_tx_head && (UCSR0A & _BV(UDRE0)); }
 };
 
-// ---- ADC: one conversion at a time at prescaler 128 (125 kHz, full 10-bit accuracy), restarted from
-// its own interrupt on the next channel, so sampling never waits on the main loop.
+// ---- ADC: one conversion at a time at prescaler 128 (125 kHz, full 10-bit accuracy), restarted
+// from its own interrupt on the next channel, so sampling never waits on the main loop.
 pdms::SampleRing g_samples;
 volatile uint8_t g_adc_channel = 0;
 
 void adc_begin() {
-  DIDR0 = 0xFF;  // A0..A7 analog only: no digital input buffers
-  ADCSRB = 0;    // MUX5 = 0: channels 0..7
+  DIDR0 = 0xFF;        // A0..A7 analog only: no digital input buffers
+  ADCSRB = 0;          // MUX5 = 0: channels 0..7
   ADMUX = _BV(REFS0);  // AVCC reference, channel 0
   ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0) | _BV(ADSC);
 }
@@ -132,7 +133,8 @@ class ChipEeprom : public pdms::NvStore {
   }
   bool write_ready() override { return eeprom_is_ready(); }
   void start_write(uint16_t address, uint8_t value) override {
-    eeprom_write_byte(reinterpret_cast<uint8_t*>(address), value);  // returns while the cell programs
+    eeprom_write_byte(reinterpret_cast<uint8_t*>(address),
+                      value);  // returns while the cell programs
   }
 };
 
@@ -148,6 +150,7 @@ class Chip : public pdms::System {
     _delay_us(20);  // the last byte's stop bit
     g_reboot_token = kRebootToken;
     wdt_enable(WDTO_15MS);
+    wdt_reset();  // simavr 1.6 only applies a new timeout at the next reset of the counter
     for (;;) {
     }
   }
@@ -162,8 +165,8 @@ ChipClock g_clock;
 PortARelays g_relays;
 ChipEeprom g_eeprom;
 Chip g_chip;
-const pdms::FirmwareIdentity kIdentity = {PDMS_FIRMWARE_MAJOR, PDMS_FIRMWARE_MINOR, PDMS_FIRMWARE_PATCH,
-                                          PDMS_BUILD_ID, PDMS_BOARD_NAME};
+const pdms::FirmwareIdentity kIdentity = {PDMS_FIRMWARE_MAJOR, PDMS_FIRMWARE_MINOR,
+                                          PDMS_FIRMWARE_PATCH, PDMS_BUILD_ID, PDMS_BOARD_NAME};
 pdms::Board g_board(g_clock, g_relays, g_link, g_eeprom, g_chip, g_samples, kIdentity);
 
 }  // namespace
@@ -182,8 +185,8 @@ ISR(USART0_RX_vect) {
   g_rx_head = next;
 }
 
-// The transmit interrupt runs once per byte (100,000 times a second at 1 Mbaud, a third of the CPU if
-// written in C): hand-written, it saves only the five registers it uses.
+// The transmit interrupt runs once per byte (100,000 times a second at 1 Mbaud, a third of the CPU
+// if written in C): hand-written, it saves only the five registers it uses.
 ISR(USART0_UDRE_vect, ISR_NAKED) {
   asm volatile(
       "push r24\n\t"
@@ -218,8 +221,9 @@ ISR(USART0_UDRE_vect, ISR_NAKED) {
       "pop r24\n\t"
       "reti\n\t"
       :
-      : [tail] "i"(&g_tx_tail), [head] "i"(&g_tx_head), [ring] "i"(g_tx_ring), [udr] "n"(_SFR_MEM_ADDR(UDR0)),
-        [ucsrb] "n"(_SFR_MEM_ADDR(UCSR0B)), [no_udrie] "n"(static_cast<uint8_t>(~_BV(UDRIE0))));
+      : [tail] "i"(&g_tx_tail), [head] "i"(&g_tx_head), [ring] "i"(g_tx_ring),
+        [udr] "n"(_SFR_MEM_ADDR(UDR0)), [ucsrb] "n"(_SFR_MEM_ADDR(UCSR0B)),
+        [no_udrie] "n"(static_cast<uint8_t>(~_BV(UDRIE0))));
 }
 
 ISR(ADC_vect) {

@@ -1,6 +1,6 @@
 // A Board wired to in-memory hardware (fakes.h), driven in lock-step: each step advances the clock,
-// delivers one ADC conversion per channel and polls once. Frames from the board are decoded with the
-// generated codec, the same one the firmware uses.
+// delivers one ADC conversion per channel and polls once. Frames from the board are decoded with
+// the generated codec, the same one the firmware uses.
 #pragma once
 
 #include <gtest/gtest.h>
@@ -55,7 +55,8 @@ class BoardRig {
     link.send(frame, writer.finish());
   }
 
-  // Advances time by duration_us in steps of step_us; heartbeat_ms > 0 sends a HEARTBEAT that often.
+  // Advances time by duration_us in steps of step_us; heartbeat_ms > 0 sends a HEARTBEAT that
+  // often.
   void run_us(uint32_t duration_us, uint32_t step_us = 1000, uint32_t heartbeat_ms = 0) {
     for (uint32_t elapsed = 0; elapsed < duration_us; elapsed += step_us) {
       clock.now += step_us;
@@ -63,12 +64,15 @@ class BoardRig {
         send(Heartbeat{clock.now / 1000u});
         last_heartbeat_us = clock.now;
       }
-      for (uint8_t channel = 0; channel < kChannelCount; channel++) ring.push(channel, adc[channel]);
+      for (uint8_t channel = 0; channel < kChannelCount; channel++)
+        ring.push(channel, adc[channel]);
       board->poll();
       collect();
     }
   }
-  void run_ms(uint32_t duration_ms, uint32_t heartbeat_ms = 0) { run_us(duration_ms * 1000u, 1000, heartbeat_ms); }
+  void run_ms(uint32_t duration_ms, uint32_t heartbeat_ms = 0) {
+    run_us(duration_ms * 1000u, 1000, heartbeat_ms);
+  }
 
   void handshake(uint16_t request_id = 1) {
     send(Hello{request_id, kProtocolVersion, kDefinitionHash});
@@ -80,8 +84,9 @@ class BoardRig {
   void collect() {
     for (; decoded_upto < link.from_board.size(); decoded_upto++) {
       if (decoder.push(link.from_board[decoded_upto]) == FrameDecoder::Event::kFrame) {
-        ReceivedFrame frame{decoder.msg_id(), decoder.seq(),
-                            std::vector<uint8_t>(decoder.payload(), decoder.payload() + decoder.payload_length())};
+        ReceivedFrame frame{
+            decoder.msg_id(), decoder.seq(),
+            std::vector<uint8_t>(decoder.payload(), decoder.payload() + decoder.payload_length())};
         frames.push_back(frame);
       }
     }
@@ -94,7 +99,8 @@ class BoardRig {
     for (const ReceivedFrame& frame : frames) {
       if (frame.id != M::kId) continue;
       M message;
-      EXPECT_TRUE(decode(frame.payload.data(), frame.payload.size(), &message)) << "board sent an invalid frame";
+      EXPECT_TRUE(decode(frame.payload.data(), frame.payload.size(), &message))
+          << "board sent an invalid frame";
       out.push_back(message);
     }
     return out;
@@ -102,7 +108,8 @@ class BoardRig {
 
   bool has_ack(uint16_t request_id, MsgId command) const {
     for (const Ack& ack : received<Ack>()) {
-      if (ack.request_id == request_id && ack.command_id == static_cast<uint8_t>(command)) return true;
+      if (ack.request_id == request_id && ack.command_id == static_cast<uint8_t>(command))
+        return true;
     }
     return false;
   }

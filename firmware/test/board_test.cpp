@@ -1,5 +1,5 @@
-// The board as the host sees it: handshake, commands and their answers, trips, failsafe, calibration,
-// EEPROM, telemetry and status, all in lock-step time.
+// The board as the host sees it: handshake, commands and their answers, trips, failsafe,
+// calibration, EEPROM, telemetry and status, all in lock-step time.
 #include <gtest/gtest.h>
 
 #include <random>
@@ -41,7 +41,8 @@ TEST(BoardBoot, WatchdogResetIsReportedButACommandedRebootIsNot) {
   bitten.boot(bits(ResetCause::kWatchdog));
   // THEN it raises the watchdog fault
   bool watchdog_fault = false;
-  for (const Fault& fault : bitten.received<Fault>()) watchdog_fault |= fault.kind == FaultKind::kWatchdogReset;
+  for (const Fault& fault : bitten.received<Fault>())
+    watchdog_fault |= fault.kind == FaultKind::kWatchdogReset;
   EXPECT_TRUE(watchdog_fault);
   EXPECT_TRUE(bitten.board->fault_flags() & bits(FaultFlags::kWatchdogReset));
   // GIVEN a board restarted by REBOOT (the glue reports watchdog + software)
@@ -49,7 +50,8 @@ TEST(BoardBoot, WatchdogResetIsReportedButACommandedRebootIsNot) {
   rebooted.boot(bits(ResetCause::kWatchdog) | bits(ResetCause::kSoftware));
   // THEN no watchdog fault, and DEVICE_INFO carries the cause
   EXPECT_FALSE(rebooted.board->fault_flags() & bits(FaultFlags::kWatchdogReset));
-  EXPECT_EQ(rebooted.received<DeviceInfo>()[0].reset_cause, bits(ResetCause::kWatchdog) | bits(ResetCause::kSoftware));
+  EXPECT_EQ(rebooted.received<DeviceInfo>()[0].reset_cause,
+            bits(ResetCause::kWatchdog) | bits(ResetCause::kSoftware));
   // AND a brown-out is a fault of its own
   BoardRig browned;
   browned.boot(bits(ResetCause::kBrownOut));
@@ -194,7 +196,8 @@ TEST(BoardCommands, GarbageOnTheWireNeverMovesARelayAndTheLinkRecovers) {
   rig.send(SetRelays{21, 0x01, 0x00});
   rig.run_ms(2);
   EXPECT_TRUE(rig.has_ack(21, MsgId::kSetRelays));
-  EXPECT_GT(rig.board->decoder().counters().crc_errors + rig.board->decoder().counters().cobs_errors, 0u);
+  EXPECT_GT(
+      rig.board->decoder().counters().crc_errors + rig.board->decoder().counters().cobs_errors, 0u);
 }
 
 class BoardTrip : public ::testing::Test {
@@ -202,7 +205,8 @@ class BoardTrip : public ::testing::Test {
   void SetUp() override {
     rig.boot();
     rig.handshake();
-    // Channel 0 (INA169, 1 V/A: 4.88 mA per count): trip above 1000 mA held 50 ms, cutting the motors.
+    // Channel 0 (INA169, 1 V/A: 4.88 mA per count): trip above 1000 mA held 50 ms, cutting the
+    // motors.
     rig.send(SetLimits{30, 0, 1000, 50, 0x01});
     rig.send(SetRelays{31, 0x01, 0x01});
     rig.run_ms(2, 100);
@@ -213,11 +217,13 @@ class BoardTrip : public ::testing::Test {
 };
 
 TEST_F(BoardTrip, JustBelowTheThresholdNeverTrips) {
-  // GIVEN 999.0 mA (205 counts x 4.88 mA = 1000.98 would be above) WHEN held for 2 s THEN motors stay on
+  // GIVEN 999.0 mA (205 counts x 4.88 mA = 1000.98 would be above) WHEN held for 2 s THEN motors
+  // stay on
   rig.adc[0] = 204;
   rig.run_ms(2000, 100);
   EXPECT_EQ(rig.levels() & 0x01, 0);
-  EXPECT_TRUE(rig.received<Fault>().empty() || rig.received<Fault>().back().kind != FaultKind::kOvercurrent);
+  EXPECT_TRUE(rig.received<Fault>().empty() ||
+              rig.received<Fault>().back().kind != FaultKind::kOvercurrent);
 }
 
 TEST_F(BoardTrip, AboveTheThresholdTripsAtTheDurationLatchesAndReArmsOnClear) {
@@ -245,7 +251,8 @@ TEST_F(BoardTrip, AboveTheThresholdTripsAtTheDurationLatchesAndReArmsOnClear) {
   rig.run_ms(2, 100);
   EXPECT_EQ(rig.nak_for(32).result, ResultCode::kFaultActive);
   EXPECT_EQ(rig.levels() & 0x01, 0x01);
-  // WHEN the host clears the fault THEN the relay stays open until switched, and may then be switched
+  // WHEN the host clears the fault THEN the relay stays open until switched, and may then be
+  // switched
   rig.send(ClearFaults{33, bits(FaultFlags::kOvercurrent)});
   rig.run_ms(2, 100);
   EXPECT_EQ(rig.levels() & 0x01, 0x01);
@@ -304,7 +311,8 @@ TEST(BoardCalibration, ZeroCaptureAveragesTheRequestedSamplesAndRefusesOtherComm
   // WHEN CALIBRATE_ZERO over 64 samples runs (one sample per channel per ms here)
   rig.send(CalibrateZero{51, 0x02, 64});
   rig.run_ms(10, 100);
-  // THEN no answer yet, another command is busy, and a retry of the same request is not answered twice
+  // THEN no answer yet, another command is busy, and a retry of the same request is not answered
+  // twice
   EXPECT_EQ(rig.answers_for(51), 0u);
   rig.send(SetRelays{52, 0x01, 0x01});
   rig.send(CalibrateZero{51, 0x02, 64});
@@ -437,7 +445,8 @@ TEST(BoardTelemetry, AFullTransmitQueueDropsTelemetryCountsItAndLeavesAGap) {
   // THEN STATUS counts the dropped frames and sample_seq shows the same gap
   std::vector<Telemetry> frames = rig.received<Telemetry>();
   uint32_t gaps = 0;
-  for (size_t i = 1; i < frames.size(); i++) gaps += frames[i].sample_seq - frames[i - 1].sample_seq - 1;
+  for (size_t i = 1; i < frames.size(); i++)
+    gaps += frames[i].sample_seq - frames[i - 1].sample_seq - 1;
   std::vector<Status> statuses = rig.received<Status>();
   ASSERT_FALSE(statuses.empty());
   EXPECT_GT(gaps, 10u);
@@ -451,10 +460,11 @@ TEST(BoardStatus, ReportsTheCountersOncePerSecond) {
   rig.handshake();
   // GIVEN one frame with a corrupted CRC and an ADC that delivered more than the ring holds
   uint8_t frame[kMaxFrameBytes];
-  size_t length = encode(SetRelays{90, 1, 1}, 0, frame, sizeof(frame));
-  frame[3] ^= 0x01;
+  size_t length = encode(SetRelays{90, 1, 1}, 5, frame, sizeof(frame));
+  frame[3] ^= 0x01;  // the sequence byte (COBS code byte, version, id, seq)
   rig.send_raw(frame, length);
-  for (int i = 0; i < SampleRing::kCapacity + 10; i++) rig.ring.push(2, 512);
+  for (int i = 0; i < SampleRing::kCapacity + 10; i++) rig.ring.push(2, 512);  // 127 fit, 11 lost
+  rig.board->poll();
   rig.link.pending_overruns = 3;
   // WHEN two seconds pass
   rig.run_ms(2005, 100);
@@ -462,7 +472,7 @@ TEST(BoardStatus, ReportsTheCountersOncePerSecond) {
   std::vector<Status> statuses = rig.received<Status>();
   ASSERT_EQ(statuses.size(), 2u);
   const Status& s = statuses.back();
-  EXPECT_NEAR(s.uptime_ms, 2007, 2);
+  EXPECT_EQ(s.uptime_ms, 2000u);  // STATUS is due every 1000 ms from boot
   EXPECT_EQ(s.link_state, LinkState::kConnected);
   EXPECT_EQ(s.rx_crc_errors, 1);
   EXPECT_EQ(s.rx_overruns, 3);

@@ -1,6 +1,5 @@
 // The EEPROM store: version, length and CRC, fall-back to defaults, and wear-sparing writes.
 #include <gtest/gtest.h>
-
 #include <string.h>
 
 #include <string>
@@ -13,7 +12,8 @@ namespace pdms {
 namespace {
 
 TEST(ConfigStore, BlankEepromGivesTheDefaultsAndSaysSo) {
-  // GIVEN an erased EEPROM (all 0xFF) WHEN loaded THEN the Donkey defaults come back, flagged as blank
+  // GIVEN an erased EEPROM (all 0xFF) WHEN loaded THEN the Donkey defaults come back, flagged as
+  // blank
   MemoryEeprom eeprom;
   ConfigStore store(eeprom);
   BoardConfig config;
@@ -163,7 +163,8 @@ namespace pdms {
 namespace {
 
 TEST(ConfigValidity, EachRangeIsChecked) {
-  // GIVEN the defaults (valid) WHEN one field at a time leaves its range THEN the configuration is invalid
+  // GIVEN the defaults (valid) WHEN one field at a time leaves its range THEN the configuration is
+  // invalid
   BoardConfig config;
   default_config(&config);
   ASSERT_TRUE(config_valid(config));

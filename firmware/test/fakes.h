@@ -1,5 +1,6 @@
-// In-memory stand-ins for the board's hardware, for native tests only: the real ones are the ATmega2560's
-// EEPROM, UART and PORTA, which run in simavr (tests/firmware and the HIL rig), not in a unit test.
+// In-memory stand-ins for the board's hardware, for native tests only: the real ones are the
+// ATmega2560's EEPROM, UART and PORTA, which run in simavr (tests/firmware and the HIL rig), not in
+// a unit test.
 #pragma once
 
 #include <string.h>
@@ -11,7 +12,8 @@
 namespace pdms {
 
 // The ATmega2560's EEPROM: 4096 bytes, erased to 0xFF; a started write completes after busy_polls
-// calls of write_ready(), like the chip's 3.4 ms programming time. stuck_address models a worn cell.
+// calls of write_ready(), like the chip's 3.4 ms programming time. stuck_address models a worn
+// cell.
 struct MemoryEeprom : NvStore {
   std::vector<uint8_t> bytes = std::vector<uint8_t>(4096, 0xFF);
   size_t cell_writes = 0;
@@ -46,8 +48,9 @@ struct RecordingOutputs : DigitalOutputs {
   uint8_t last() const { return writes.empty() ? 0 : writes.back(); }
 };
 
-// A host link: bytes the test queues for the board, and every byte the board sent. The transmit queue
-// holds queue_limit bytes; the host empties it with drain() (the UART would, at its own pace).
+// A host link: bytes the test queues for the board, and every byte the board sent. The transmit
+// queue holds queue_limit bytes; the host empties it with drain() (the UART would, at its own
+// pace).
 struct LoopbackLink : ByteStream {
   std::vector<uint8_t> to_board;
   size_t read_position = 0;
@@ -70,7 +73,9 @@ struct LoopbackLink : ByteStream {
     pending_overruns = 0;
     return taken;
   }
-  void send(const uint8_t* data, size_t length) { to_board.insert(to_board.end(), data, data + length); }
+  void send(const uint8_t* data, size_t length) {
+    to_board.insert(to_board.end(), data, data + length);
+  }
   void drain() { drained = from_board.size(); }
 };
 

@@ -52,7 +52,8 @@ TEST_F(RelayBankTest, SafeStateKeepsComputeOnAndMotorsOff) {
 TEST_F(RelayBankTest, TripOpensItsRelaysAndLatchesUntilCleared) {
   // GIVEN the motors on
   bank.command(0x01, 0x01);
-  // WHEN the motors' trip fires THEN the relay opens and cannot be switched on again, even by failsafe
+  // WHEN the motors' trip fires THEN the relay opens and cannot be switched on again, even by
+  // failsafe
   bank.trip(0x01);
   EXPECT_EQ(bank.state() & 0x01, 0);
   EXPECT_EQ(bank.command(0x01, 0x01) & 0x01, 0);
@@ -178,7 +179,8 @@ TEST(Overcurrent, ZeroThresholdDisablesTheTrip) {
   ASSERT_TRUE(converter.configure(SensorType::kIna169, {0, kGainUnityPpm}));
   OvercurrentMonitor monitor;
   monitor.configure(0, {0, 1, 0x01}, converter);
-  for (uint32_t t_us = 0; t_us <= 60000000; t_us += 1000000) EXPECT_FALSE(monitor.on_sample(0, 1023, t_us));
+  for (uint32_t t_us = 0; t_us <= 60000000; t_us += 1000000)
+    EXPECT_FALSE(monitor.on_sample(0, 1023, t_us));
 }
 
 TEST(HostWatch, NoFailsafeBeforeTheFirstHandshake) {
@@ -198,7 +200,8 @@ TEST(HostWatch, LosesTheHostAtExactlyTheTimeoutAndNeedsANewHandshake) {
     watch.on_host_frame(t);
     ASSERT_FALSE(watch.check_lost(t + 50000));
   }
-  // WHEN it falls silent THEN the host counts as lost at 2.5 s, not a microsecond earlier, and once only
+  // WHEN it falls silent THEN the host counts as lost at 2.5 s, not a microsecond earlier, and once
+  // only
   EXPECT_FALSE(watch.check_lost(2499999));
   EXPECT_TRUE(watch.check_lost(2500000));
   EXPECT_FALSE(watch.check_lost(2600000));

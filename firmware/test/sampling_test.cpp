@@ -34,7 +34,8 @@ TEST(SampleRing, FullRingDropsAndCountsInsteadOfOverwriting) {
   for (int i = 0; i < usable; i++) ring.push(static_cast<uint8_t>(i & 7), static_cast<uint16_t>(i));
   // WHEN five more samples arrive
   for (int i = 0; i < 5; i++) ring.push(1, 1);
-  // THEN they are counted as overruns, the old samples are intact, and the counter resets when taken
+  // THEN they are counted as overruns, the old samples are intact, and the counter resets when
+  // taken
   EXPECT_EQ(ring.take_overruns(), 5);
   EXPECT_EQ(ring.take_overruns(), 0);
   uint8_t channel;
@@ -48,7 +49,8 @@ TEST(SampleRing, FullRingDropsAndCountsInsteadOfOverwriting) {
 }
 
 TEST(SampleRing, WrapsAroundManyTimes) {
-  // GIVEN a ring used far beyond its capacity, one sample at a time WHEN each is popped THEN it matches.
+  // GIVEN a ring used far beyond its capacity, one sample at a time WHEN each is popped THEN it
+  // matches.
   SampleRing ring;
   for (int i = 0; i < 10 * SampleRing::kCapacity; i++) {
     ring.push(static_cast<uint8_t>(i % 8), static_cast<uint16_t>(i % 1024));

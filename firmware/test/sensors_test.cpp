@@ -17,7 +17,9 @@ uint16_t adc_count_for_mv(double pin_mv) {
   return static_cast<uint16_t>(count);
 }
 
-double pin_mv_for_count(uint16_t count) { return count * static_cast<double>(kAdcReferenceMv) / 1024.0; }
+double pin_mv_for_count(uint16_t count) {
+  return count * static_cast<double>(kAdcReferenceMv) / 1024.0;
+}
 
 ChannelConverter converter_for(SensorType type, uint32_t gain_ppm = kGainUnityPpm) {
   ChannelConverter converter;
@@ -60,7 +62,8 @@ TEST(Ina169, FollowsShuntAndLoadResistors) {
   // R_S 0.01 Ohm / R_L 10 kOhm (0.1 V/A) and R_S 0.1 Ohm / R_L 47 kOhm (4.7 V/A)
   const float boards[][2] = {{0.1f, 10000}, {0.05f, 20000}, {0.01f, 10000}, {0.1f, 47000}};
   for (const auto& board : boards) {
-    ChannelConverter converter = converter_for(SensorType::kIna169, ina169_gain_ppm(board[0], board[1]));
+    ChannelConverter converter =
+        converter_for(SensorType::kIna169, ina169_gain_ppm(board[0], board[1]));
     double mv_per_a = board[0] * 1000.0 * board[1] / 1000.0;  // V_out = I * R_S * R_L / 1 kOhm
     // WHEN every count is converted THEN I = V_pin / (R_S * R_L / 1 kOhm), unipolar from 0
     EXPECT_EQ(converter.from_count(0), 0);
@@ -72,14 +75,16 @@ TEST(Ina169, FollowsShuntAndLoadResistors) {
 }
 
 TEST(Divider, MultipliesThePinVoltageByTheRatio) {
-  // GIVEN the Donkey's dividers (11, 4, 6, 2) WHEN a bus voltage is read THEN it comes back within one step
+  // GIVEN the Donkey's dividers (11, 4, 6, 2) WHEN a bus voltage is read THEN it comes back within
+  // one step
   const uint32_t ratios_ppm[] = {11000000, 4000000, 6000000, 2000000, 1000000, 3300000};
   for (uint32_t ratio_ppm : ratios_ppm) {
     ChannelConverter converter = converter_for(SensorType::kDivider, ratio_ppm);
     double ratio = ratio_ppm / 1e6;
     for (double bus_mv = 0; bus_mv < 5000.0 * ratio; bus_mv += 250.0) {
       uint16_t count = adc_count_for_mv(bus_mv / ratio);
-      ASSERT_NEAR(converter.from_count(count), pin_mv_for_count(count) * ratio, 1.0 + bus_mv * 1e-4);
+      ASSERT_NEAR(converter.from_count(count), pin_mv_for_count(count) * ratio,
+                  1.0 + bus_mv * 1e-4);
       ASSERT_NEAR(converter.from_count(count), bus_mv, kAdcReferenceMv / 1024.0 * ratio + 1.0);
     }
   }
@@ -112,13 +117,15 @@ TEST(Calibration, OffsetAndGainShiftAndScaleTheReading) {
 }
 
 TEST(Calibration, RejectsParametersOutsideTheFixedPointRange) {
-  // GIVEN nonsense parameters WHEN configured THEN they are refused and the converter keeps its old scale
+  // GIVEN nonsense parameters WHEN configured THEN they are refused and the converter keeps its old
+  // scale
   ChannelConverter converter = converter_for(SensorType::kAcs712_05b);
   int32_t before = converter.scale();
-  EXPECT_FALSE(converter.configure(SensorType::kIna169, {0, 1000}));        // 1 mV/A: 1.25 A per count
+  EXPECT_FALSE(converter.configure(SensorType::kIna169, {0, 1000}));  // 1 mV/A: 1.25 A per count
   EXPECT_FALSE(converter.configure(SensorType::kDivider, {0, 200000000}));  // ratio 200
   EXPECT_FALSE(converter.configure(SensorType::kAcs712_05b, {0, 0}));
-  EXPECT_FALSE(converter.configure(SensorType::kAcs712_05b, {16369, kGainUnityPpm}));  // zero > 1023
+  EXPECT_FALSE(
+      converter.configure(SensorType::kAcs712_05b, {16369, kGainUnityPpm}));  // zero > 1023
   EXPECT_FALSE(converter.configure(static_cast<SensorType>(17), {0, kGainUnityPpm}));
   EXPECT_EQ(converter.scale(), before);
   EXPECT_EQ(converter.zero_q4(), 512 * 16);
@@ -143,7 +150,8 @@ TEST(Calibration, TripBoundIsTheFirstDeltaThatReadsAboveTheMagnitude) {
   // GIVEN converters of every sensor kind and thresholds across their range
   const SensorType kinds[] = {SensorType::kAcs712_05b, SensorType::kIna169, SensorType::kDivider};
   for (SensorType kind : kinds) {
-    ChannelConverter converter = converter_for(kind, kind == SensorType::kDivider ? 11000000 : 1000000);
+    ChannelConverter converter =
+        converter_for(kind, kind == SensorType::kDivider ? 11000000 : 1000000);
     for (int32_t threshold = 1; threshold < 20000; threshold += 37) {
       int32_t delta = converter.delta_q4_for(threshold);
       if (delta == 0x7FFF) {  // beyond both ends of the ADC range: no reading can trip

@@ -41,6 +41,7 @@ class WireHost:
         self.frames_sent = 0
         self._request_id = 0
         self.heartbeats = True
+        self.last_heartbeat_us: float | None = None  # simulated time the last HEARTBEAT was written
         self._next_heartbeat_us = 0.0
 
     def close(self) -> None:
@@ -86,6 +87,7 @@ class WireHost:
         while self.board.now_us < end_us - 1e-6:
             if self.heartbeats and self.board.now_us >= self._next_heartbeat_us:
                 self.send(wire.Heartbeat(host_uptime_ms=int(self.board.now_us / 1000) & 0xFFFFFFFF))
+                self.last_heartbeat_us = self.board.now_us
                 self._next_heartbeat_us = self.board.now_us + HEARTBEAT_PERIOD_US
             step = min(step_us, end_us - self.board.now_us)
             if self.heartbeats:

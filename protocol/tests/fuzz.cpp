@@ -1,9 +1,12 @@
 // Fuzz driver for the C++ FrameDecoder (run by ctest under ASan/UBSan with a fixed seed).
-// GIVEN N inputs (random bytes, valid frames with bit flips, byte-level mutations, frames glued
-// with garbage) WHEN each is pushed into one long-lived decoder, followed by 0x00 and a probe
-// frame, THEN nothing crashes or reads out of bounds (the sanitizers), every delivered frame is
-// canonical (decoding and re-encoding it gives the same bytes), the probe frame after every input
-// is decoded (resync), and corrupted frames are accepted no more often than a 16-bit CRC allows.
+// GIVEN N inputs of five kinds (random bytes, valid frames with bit flips, byte-level mutations,
+// frames glued with garbage, and authentic frames: a valid CRC around a random or mutated payload
+// of any message, so every payload decoder sees arbitrary lengths and values) WHEN each is pushed
+// into one long-lived decoder, followed by 0x00 and a probe frame, THEN nothing crashes or reads
+// out of bounds (the sanitizers), every delivered frame is canonical (decoding and re-encoding it
+// gives the same bytes), an authentic frame is delivered exactly when check_payload() accepts it
+// and is otherwise counted as a bad payload, the probe frame after every input is decoded
+// (resync), and corrupted frames are accepted no more often than a 16-bit CRC allows.
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -72,8 +75,51 @@ size_t make_valid_frame(Rng* rng, uint8_t* out) {
   }
 }
 
+// An authentic frame (CRC with the message's CRC_EXTRA) around a payload that is random, or a valid
+// payload with one byte changed and/or its length off by one. Returns the frame length; *accept
+// says whether check_payload() accepts the payload.
+size_t make_authentic_frame(Rng* rng, uint8_t* out, bool* accept) {
+  uint8_t crc_extra = 0;
+  pdms::Direction direction = pdms::Direction::kHostToBoard;
+  uint8_t id = 0;
+  do {
+    id = static_cast<uint8_t>(rng->next());
+  } while (!pdms::detail::message_info(id, &crc_extra, &direction));
+  uint8_t payload[pdms::kMaxPayloadBytes] = {};
+  size_t length = 0;
+  if (rng->below(2) == 0) {
+    length = rng->below(pdms::kMaxPayloadBytes + 1);
+    for (size_t i = 0; i < length; ++i) payload[i] = static_cast<uint8_t>(rng->next());
+  } else {
+    // A valid frame's payload, taken back out of a scratch decoder.
+    uint8_t frame[pdms::kMaxFrameBytes];
+    const size_t n = make_valid_frame(rng, frame);
+    pdms::FrameDecoder scratch;
+    for (size_t i = 0; i < n; ++i) scratch.push(frame[i]);
+    id = scratch.raw_msg_id();
+    pdms::detail::message_info(id, &crc_extra, &direction);
+    length = scratch.payload_length();
+    std::memcpy(payload, scratch.payload(), length);
+    if (length > 0 && rng->below(2) == 0) {
+      const size_t at = rng->below(static_cast<uint32_t>(length));
+      payload[at] = static_cast<uint8_t>(payload[at] ^ (1u << rng->below(8)));
+    }
+    const uint32_t resize = rng->below(4);
+    if (resize == 0 && length > 0) --length;
+    if (resize == 1 && length < pdms::kMaxPayloadBytes)
+      payload[length++] = static_cast<uint8_t>(rng->next());
+  }
+  *accept = pdms::check_payload(id, payload, length) == pdms::PayloadStatus::kOk;
+  pdms::detail::FrameWriter w(out, crc_extra, id, static_cast<uint8_t>(rng->next()));
+  for (size_t i = 0; i < length; ++i) w.u8(payload[i]);
+  return w.finish();
+}
+
 struct Stats {
   unsigned long inputs = 0;
+  unsigned long authentic = 0;
+  unsigned long authentic_accepted = 0;
+  unsigned long authentic_mismatches = 0;
   unsigned long bytes = 0;
   unsigned long delivered = 0;
   unsigned long flipped = 0;
@@ -126,7 +172,9 @@ int main(int argc, char** argv) {
   for (unsigned long n = 0; n < inputs; ++n) {
     size_t size = 0;
     bool corrupted_frame = false;
-    switch (n % 4) {
+    bool authentic = false;
+    bool authentic_accept = false;
+    switch (n % 5) {
       case 0: {  // random bytes; zeros rare enough that long runs (overruns) happen
         size = rng.below(4 * pdms::kMaxFrameBytes);
         for (size_t i = 0; i < size; ++i) {
@@ -169,6 +217,11 @@ int main(int argc, char** argv) {
         }
         break;
       }
+      case 3: {  // an authentic frame around a random or mutated payload
+        size = make_authentic_frame(&rng, input, &authentic_accept);
+        authentic = true;
+        break;
+      }
       default: {  // valid frames glued together with garbage in between
         size = 0;
         const uint32_t parts = 1 + rng.below(3);
@@ -188,6 +241,11 @@ int main(int argc, char** argv) {
     pdms::FrameDecoder::Event last = pdms::FrameDecoder::Event::kNone;
     const unsigned long frames = push_all(&decoder, input, size + probe_size, size, &stats, &last);
     stats.delivered += frames;
+    if (authentic) {
+      ++stats.authentic;
+      stats.authentic_accepted += frames;
+      if (frames != (authentic_accept ? 1u : 0u)) ++stats.authentic_mismatches;
+    }
     if (corrupted_frame) {
       ++stats.flipped;
       if (frames > 0) ++stats.flipped_accepted;
@@ -200,20 +258,25 @@ int main(int argc, char** argv) {
   const pdms::DecoderCounters& c = decoder.counters();
   std::printf(
       "pdms_fuzz: inputs=%lu bytes=%lu delivered=%lu flipped=%lu flipped_accepted=%lu "
-      "noncanonical=%lu "
-      "resync_failures=%lu | frames_ok=%lu cobs=%lu short=%lu overruns=%lu unknown=%lu crc=%lu "
+      "noncanonical=%lu resync_failures=%lu authentic=%lu authentic_accepted=%lu "
+      "authentic_mismatches=%lu | frames_ok=%lu cobs=%lu short=%lu overruns=%lu unknown=%lu "
+      "crc=%lu "
       "version=%lu "
       "payload=%lu\n",
       stats.inputs, stats.bytes, stats.delivered, stats.flipped, stats.flipped_accepted,
-      stats.noncanonical, stats.resync_failures, static_cast<unsigned long>(c.frames_ok),
+      stats.noncanonical, stats.resync_failures, stats.authentic, stats.authentic_accepted,
+      stats.authentic_mismatches, static_cast<unsigned long>(c.frames_ok),
       static_cast<unsigned long>(c.cobs_errors), static_cast<unsigned long>(c.short_frames),
       static_cast<unsigned long>(c.overruns), static_cast<unsigned long>(c.unknown_ids),
       static_cast<unsigned long>(c.crc_errors), static_cast<unsigned long>(c.bad_version),
       static_cast<unsigned long>(c.bad_payload));
   // A 16-bit CRC lets through about 1 in 65536 corrupted frames that reach it; allow 1 in 10000.
-  const bool ok = stats.noncanonical == 0 && stats.resync_failures == 0 &&
-                  stats.flipped_accepted * 10000 <= stats.flipped && c.overruns > 0 &&
-                  c.crc_errors > 0 && c.cobs_errors > 0 && c.bad_payload + c.unknown_ids > 0;
+  // Authentic frames must take both paths often: accepted (canonical) and bad payload.
+  const bool ok =
+      stats.noncanonical == 0 && stats.resync_failures == 0 &&
+      stats.flipped_accepted * 10000 <= stats.flipped && c.overruns > 0 && c.crc_errors > 0 &&
+      c.cobs_errors > 0 && c.unknown_ids > 0 && stats.authentic_mismatches == 0 &&
+      stats.authentic_accepted * 10 > stats.authentic && c.bad_payload * 10 > stats.authentic;
   if (!ok) std::printf("pdms_fuzz: FAILED\n");
   return ok ? 0 : 1;
 }

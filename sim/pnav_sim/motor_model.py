@@ -14,22 +14,29 @@ Model (per wheel, SI units, motor-shaft quantities unless named wheel_*):
 Calibration (Donkey profile: 30 kg, 4 mecanum wheels r = 0.076 m, L = lx + ly = 0.5 m, 40:1 gearbox)
 against the pNav paper (../shared/reference/FIGURES.md), checked by tests/can/test_motor_model.py:
 - e2e power for spin and straight at 1000/1500/2000 motor RPM (Table tab:power_stats) is whole-robot power
-  P_AMR = P_M + P_ES. The non-motor baseline used is P_ES = 33.38 W, the cyber subsystem's power at the top
-  GPU frequency (1377 MHz, Table gpu_power_accuracy): the e2e runs use the default governors, which keep the
-  GPU there under the navigation + detection load. Minus that baseline, the spin rows give
-  P_M = 18.6/31.4/47.4 W and the straight rows 10.7/20.1/28.4 W. The spin rows fix the scrub coefficient and
-  the viscous term (the quadratic part), their zero-speed intercept (35.48 - 33.38 W) the four controllers'
-  idle draw, 0.525 W each; the straight rows fix C_rr (0.026, rubber rollers on a hard floor).
-- "Reducing angular speed from 1.2 to 0.4 rad/s reduces power from 92.1 W to 19.4 W" (Observation 1) is read
-  as the P subsystem's power, as the paper's sentence says ("saving ... power for the P subsystem"): as total
-  robot power, 19.4 W would be less than the cyber subsystem alone (>= 16.91 W). 19.4 W equals the spin-table
-  motor power at 1000 RPM (18.6 W), so 0.4 rad/s is 1000 motor RPM: with r and L above that is a 40:1
-  gearbox (the profile's gear_ratio), and 1.2 rad/s is 3016 RPM (max_motor_rpm is 3200 to allow it).
+  P_AMR = P_M + P_ES. The paper does not say what P_ES was in those runs; the baseline assumed is
+  P_ES = 33.38 W, the cyber subsystem running its software pipeline at the top GPU frequency (1377 MHz,
+  Table gpu_power_accuracy), i.e. without DVFS. With the next level down (28.45 W) every P_M would be
+  4.9 W higher and the idle draw 1.76 W per controller instead of 0.525 W. Minus the baseline, the spin
+  rows give P_M = 18.6/31.4/47.4 W, the straight rows 10.7/20.1/28.4 W. The spin rows fix the scrub
+  coefficient and the viscous term (the quadratic part), their zero-speed intercept (35.48 - 33.38 W) the
+  four controllers' idle draw, 0.525 W each; the straight rows fix C_rr (0.026, rubber rollers on a hard
+  floor).
+- "Reducing angular speed from 1.2 to 0.4 rad/s reduces power consumption from 92.1 W to 19.4 W" (section
+  "Coordination of C and P Subsystems", before Observation 3) is read as the P subsystem's (motor) power:
+  the sentence is the example of "saving ... power for the P subsystem", and as whole-robot power 19.4 W
+  would be below the 30 W the paper gives as the robot's lowest total and would leave 2.5 W for motors
+  and sensors above the cyber subsystem's minimum 16.91 W. (FIGURES.md glosses it as "robot power while
+  spinning"; the paper's own words decide.) 19.4 W is the spin table's motor power at 1000 RPM
+  (18.6 W), so 0.4 rad/s is about 1000 motor RPM: with r and L above that is a 40:1 gearbox (the profile's
+  gear_ratio), and 1.2 rad/s is 3016 RPM (max_motor_rpm is 3200 to allow it).
 - Motor share of the breakdown (16.6-54.6 %): scenario 1 (1000 RPM, manual, no navigation) is taken as
   spinning on the spot with P_ES = 16.91 W (cyber power at the lowest GPU frequency, nothing running);
   scenarios 2/3 add the paper's 30 W of navigation and detection (P_ES = 46.91 W); scenario 4 (autonomous,
   0-1000 RPM) is taken as a straight cruise at 1000 RPM with the same 46.91 W. The largest share is
-  scenario 1's (52.6 %), the smallest scenario 4's (17.4 %).
+  scenario 1's (52.6 %), the smallest scenario 4's (17.4 %). Spinning is forced, not chosen: driving
+  straight at 1000 RPM, scenario 1's share would be 37 %, far from 54.6 %. The cost is scenario 3's total,
+  94.2 W, 4.7 % above the paper's 90 W upper bound (inside the +-10 % band).
 The motor constants (k_t, R, J) are typical of a 24 V, ~100 W BLDC; with the calibrated loads the copper
 loss is a few percent of the power, so they matter little for the figures above.
 """

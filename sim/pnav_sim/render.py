@@ -51,7 +51,8 @@ class Scene:
     title: str = ""
 
 
-def _bounds(layout: Layout) -> tuple[float, float, float, float]:
+def bounds_m(layout: Layout) -> tuple[float, float, float, float]:
+    """The drawn area: the walls plus MARGIN_M (x_min, y_min, x_max, y_max)."""
     if layout.segments.size:
         xs = np.concatenate((layout.segments[:, 0], layout.segments[:, 2]))
         ys = np.concatenate((layout.segments[:, 1], layout.segments[:, 3]))
@@ -76,7 +77,7 @@ def render_png(layout: Layout, out_path: str | Path, scene: Scene | None = None)
     from PIL import Image, ImageDraw, ImageFont
 
     scene = scene or Scene(waypoints=layout.waypoints)
-    x0, y0, x1, y1 = _bounds(layout)
+    x0, y0, x1, y1 = bounds_m(layout)
     px_per_m = MAX_SIDE_PX / max(x1 - x0, y1 - y0)
     width_px, map_height_px = max(1, round((x1 - x0) * px_per_m)), max(1, round((y1 - y0) * px_per_m))
     height_px = map_height_px + STRIP_PX

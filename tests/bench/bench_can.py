@@ -34,7 +34,7 @@ CPU_CYCLES = 250
 
 def latency_trials() -> tuple[list[float], list[float]]:
     profile = load_profile("donkey")
-    clock = LockstepClock(tick_s=0.001, delivery_wait_s=0.0002)
+    clock = LockstepClock(tick_s=0.001)
     rig = VirtualDriveRig(profile, clock, with_adapter=False)
     clock.attach(rig.bank, rig.channel)
     can = dataclasses.replace(CanConfig.from_profile(profile), interface="virtual", channel=rig.channel)

@@ -1,15 +1,17 @@
 """PDMS decoder throughput (Python and native C++) on a recorded telemetry stream, beside the board's rate.
 
 The stream is what the board sends at its maximum rate: TELEMETRY with all 8 channels at 1 kHz plus STATUS at
-1 Hz, 20 s of it, written once to build/bench/pdms_telemetry_stream.bin (seeded, so every run decodes the same
-bytes). The Python decoder is fed in 4096-byte reads (as the host's serial reader does) and in 64-byte reads
-(one USB full-speed packet); the C++ decoder one byte at a time (as the firmware does). Also: the
-1,000,000-input Python fuzz run (tests/protocol/test_fuzz.py) with its pass/fail.
+1 Hz, 20 s of it, recorded (seeded, so every run decodes the same bytes) with the current codec into
+build/bench/pdms_telemetry_stream.bin (PNAV_BUILD_DIR moves build/). The Python decoder is fed in 4096-byte
+reads (as the host's serial reader does) and in 64-byte reads (one USB full-speed packet); the C++ decoder one
+byte at a time (as the firmware does). Also: the 1,000,000-input Python fuzz run (tests/protocol/test_fuzz.py)
+with its pass/fail; this is where the issue's 1M-input requirement is met for the Python decoder.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import random
 import subprocess
 import sys
@@ -18,10 +20,9 @@ from pathlib import Path
 from typing import Any
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-BUILD = REPO_ROOT / "build"
+BUILD = Path(os.environ.get("PNAV_BUILD_DIR", REPO_ROOT / "build"))
 STREAM_PATH = BUILD / "bench" / "pdms_telemetry_stream.bin"
-NATIVE = BUILD / "native"
-BENCH_BINARY = NATIVE / "protocol" / "tests" / "pdms_bench"
+PROTOCOL_TESTS = REPO_ROOT / "tests" / "protocol"
 BOARD_MAX_TELEMETRY_HZ = 1000
 STREAM_SECONDS = 20
 
@@ -54,8 +55,7 @@ def record_stream() -> bytes:
 
 
 def stream() -> bytes:
-    if STREAM_PATH.exists():
-        return STREAM_PATH.read_bytes()
+    """Recorded afresh each run, so it always matches the current definition."""
     data = record_stream()
     STREAM_PATH.parent.mkdir(parents=True, exist_ok=True)
     STREAM_PATH.write_bytes(data)
@@ -91,20 +91,19 @@ def python_encode(count: int) -> float:
 
 
 def native_binary() -> Path | None:
-    """Configures build/native if needed and (re)builds pdms_bench, so it matches the current header."""
-    commands = [["cmake", "--build", str(NATIVE), "--target", "pdms_bench"]]
-    if not (NATIVE / "CMakeCache.txt").exists():
-        configure = ["cmake", "-S", str(REPO_ROOT), "-B", str(NATIVE), "-G", "Ninja"]
-        commands.insert(0, [*configure, "-DCMAKE_BUILD_TYPE=RelWithDebInfo"])
-    for command in commands:
-        result = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
-        if result.returncode != 0:
-            print(f"bench_protocol: {' '.join(command)} failed: {result.stderr[-500:]}", file=sys.stderr)
-            return None
-    return BENCH_BINARY
+    """pdms_bench, (re)built so it matches the current header; None (reported) when it cannot be built."""
+    from pdms_testlib import native_binary as build
+
+    try:
+        return build("pdms_bench")
+    except RuntimeError as error:
+        print(f"bench_protocol: {error}", file=sys.stderr)
+        return None
 
 
 def run() -> list[dict[str, Any]]:
+    if str(PROTOCOL_TESTS) not in sys.path:
+        sys.path.insert(0, str(PROTOCOL_TESTS))
     data = stream()
     frames_per_s_needed = BOARD_MAX_TELEMETRY_HZ * 50
     results: list[dict[str, Any]] = [
@@ -145,7 +144,6 @@ def run() -> list[dict[str, Any]]:
                 f"{rate / BOARD_MAX_TELEMETRY_HZ:.0f}x board max (native -O2, TELEMETRY decode included)",
             }
         )
-    sys.path.insert(0, str(REPO_ROOT / "tests" / "protocol"))
     import test_fuzz
 
     started = time.perf_counter()
@@ -163,7 +161,9 @@ def run() -> list[dict[str, Any]]:
             "unit": "inputs/s",
             "note": f"{verdict}: noncanonical={stats['noncanonical']} "
             f"resync_failures={stats['resync_failures']} "
-            f"corrupted accepted {stats['flipped_accepted']}/{stats['flipped']}",
+            f"corrupted accepted {stats['flipped_accepted']}/{stats['flipped']} "
+            f"authentic accepted {stats['authentic_accepted']}/{stats['authentic']} "
+            f"mismatches={stats['authentic_mismatches']}",
         }
     )
     return results

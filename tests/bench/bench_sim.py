@@ -1,14 +1,16 @@
 """Virtual world figures: world steps per second (no agent, 4 people), LiDAR scans per second at 360 beams
-(numpy caster and Box2D's per-beam RayCast), and the MCL update time at 500 and 3000 particles."""
+(numpy caster and Box2D's per-beam RayCast), the waypoint loop with the LiDAR at 5 and 20 Hz and with MCL
+and the virtual Jetson (how much faster than real time `pnav sim run` is), and the MCL update time at 500
+and 3000 particles."""
 
 from __future__ import annotations
 
 import time
 from typing import Any
 
-from pnav.profile import load_profile
+from pnav.profile import Profile, load_profile
 from pnav_sim.world import World, load_layout
-from pnav_sim.world.loop import mcl_for
+from pnav_sim.world.loop import mcl_for, run_loop
 
 
 def _rate(work: Any, repeats: int) -> float:
@@ -65,7 +67,32 @@ def run() -> list[dict[str, Any]]:
                 "note": "the reference caster",
             }
         )
-    world = World(load_layout("turtlebot3"), waffle, seed=1, people=4)
+    turtlebot3 = load_layout("turtlebot3")
+    for rate_hz in (5.0, 20.0):
+        profile = Profile(waffle.path, {**waffle.raw, "lidar": {**waffle.raw["lidar"], "rate_hz": rate_hz}})
+        started = time.perf_counter()
+        result = run_loop(turtlebot3, profile, seconds=20.0, seed=1, localize=False)
+        elapsed_s = time.perf_counter() - started
+        results.append(
+            {
+                "name": f"world + 360-beam LiDAR at {rate_hz:g} Hz + controller, turtlebot3, 4 people",
+                "value": 20.0 / elapsed_s,
+                "unit": "x real time",
+                "note": f"{result.summary['lidar']['scans']} scans in 20 simulated s",
+            }
+        )
+    for particles in (500, 3000):
+        started = time.perf_counter()
+        run_loop(turtlebot3, waffle, seconds=20.0, seed=1, max_particles=particles, beams=60)
+        results.append(
+            {
+                "name": f"closed loop: world + LiDAR 5 Hz + MCL {particles} particles + virtual Jetson",
+                "value": 20.0 / (time.perf_counter() - started),
+                "unit": "x real time",
+                "note": "pnav sim run, lock-step",
+            }
+        )
+    world = World(turtlebot3, waffle, seed=1, people=4)
     world.step(100)
     scan = world.scan()
     for particles in (500, 3000):

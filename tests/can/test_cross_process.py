@@ -21,9 +21,7 @@ from pnav.motors.interface import CommandRejectedError, MotorError
 from pnav.motors.kinematics import Twist
 from pnav.profile import load_profile
 
-from .conftest import DrivesProcess, slcan_config
-
-CYCLE_S = 0.02
+from .conftest import CYCLE_S, DrivesProcess, slcan_config
 
 
 def run_cycles(
@@ -33,15 +31,24 @@ def run_cycles(
     twist: Twist | None = None,
     until: Callable[[ControllerStatus], bool] | None = None,
 ) -> ControllerStatus:
+    """At most `cycles` 50 Hz control cycles on the wall clock (paced by deadline, so a slow cycle does not
+    stretch the next); stops early when `until` holds."""
     status = controller.step()
+    next_s = time.monotonic()
     for _ in range(cycles):
         if twist is not None:
             controller.command(twist)
-        time.sleep(CYCLE_S)
+        next_s += CYCLE_S
+        time.sleep(max(0.0, next_s - time.monotonic()))
         status = controller.step()
         if until is not None and until(status):
             break
     return status
+
+
+def cycles_for(duration_s: float, margin: float = 3.0) -> int:
+    """A bound on the cycles a wait of duration_s may take, with a margin for a loaded machine."""
+    return round(margin * duration_s / CYCLE_S) + 10
 
 
 def test_enable_twist_reads_back_wheel_speeds_and_odometry(
@@ -51,12 +58,16 @@ def test_enable_twist_reads_back_wheel_speeds_and_odometry(
     speed the kinematics asks for, the drives draw current, and odometry has moved forward, not sideways."""
     wanted_rpm = controller.motor_rpm_for(Twist(0.3, 0.0, 0.0))
     assert all(wheel.state == "OPERATION ENABLED" for wheel in controller.step().wheels)
+    ramp_s = max(abs(rpm) for rpm in wanted_rpm) / controller.kinematics.max_motor_accel_rpm_per_s
+    started_s = time.monotonic()
     status = run_cycles(controller, 75, twist=Twist(0.3, 0.0, 0.0))
+    elapsed_s = time.monotonic() - started_s
     for wheel, rpm in zip(status.wheels, wanted_rpm, strict=True):
         assert wheel.velocity_rpm == pytest.approx(rpm, abs=1.0)
         assert wheel.current_ma is not None and wheel.current_ma > 100.0
     assert status.measured.linear_x_m_s == pytest.approx(0.3, abs=0.005)
-    assert 0.2 < status.pose.x_m < 0.45
+    # Odometry: 0.3 m/s for the elapsed time, less half the ramp and up to 0.3 s of TPDO delay under load.
+    assert 0.3 * (elapsed_s - ramp_s / 2 - 0.3) < status.pose.x_m <= 0.3 * elapsed_s + 0.005
     assert abs(status.pose.y_m) < 0.01 and abs(status.pose.yaw_rad) < 0.01
     remote = {state["node_id"]: state for state in drives.status()}
     assert remote[2]["velocity_rpm"] == pytest.approx(-wanted_rpm[1], abs=1.0)  # front_right mounted mirrored
@@ -66,26 +77,31 @@ def test_watchdog_ramps_to_zero_then_quick_stops(controller: MotorController) ->
     """GIVEN the robot spinning at 0.5 rad/s WHEN the commands stop THEN after the command timeout the
     set-points ramp down, the wheels stop, and every drive ends in QUICK STOP ACTIVE."""
     run_cycles(controller, 40, twist=Twist(0.0, 0.0, 0.5))
+    ramp_s = max(map(abs, controller.motor_rpm_for(Twist(0.0, 0.0, 0.5)))) / (
+        controller.kinematics.max_motor_accel_rpm_per_s
+    )
     status = run_cycles(
         controller,
-        100,
+        cycles_for(controller.can.command_timeout_ms / 1000.0 + 2 * ramp_s),
         until=lambda s: (
             s.mode == "watchdog_stop" and not any(abs(wheel.velocity_rpm) > 0.5 for wheel in s.wheels)
         ),
     )
     assert status.mode == "watchdog_stop"
-    status = run_cycles(controller, 5)
+    status = run_cycles(controller, 25, until=lambda s: all(w.state == "QUICK STOP ACTIVE" for w in s.wheels))
     assert all(wheel.state == "QUICK STOP ACTIVE" for wheel in status.wheels)
     assert all(abs(wheel.velocity_rpm) < 0.5 for wheel in status.wheels)
     controller.command(Twist(0.1, 0.0, 0.0))
-    assert all(wheel.state == "OPERATION ENABLED" for wheel in run_cycles(controller, 3).wheels)
+    status = run_cycles(controller, 25, until=lambda s: all(w.state == "OPERATION ENABLED" for w in s.wheels))
+    assert all(wheel.state == "OPERATION ENABLED" for wheel in status.wheels)
 
 
 def test_nan_and_out_of_range_commands_are_rejected_and_never_sent(
     controller: MotorController, drives: DrivesProcess
 ) -> None:
     """GIVEN the robot driving at 0.2 m/s WHEN NaN, Inf or a too-fast twist is commanded THEN each raises
-    CommandRejectedError and the drives keep the last good set-point."""
+    CommandRejectedError and the drives keep the last good set-point (the frames themselves are checked
+    on the wire in test_wire.py)."""
     good = Twist(0.2, 0.0, 0.0)
     run_cycles(controller, 50, twist=good)
     for bad in (Twist(math.nan, 0.0, 0.0), Twist(0.0, 0.0, math.inf), Twist(5.0, 0.0, 0.0)):
@@ -93,6 +109,8 @@ def test_nan_and_out_of_range_commands_are_rejected_and_never_sent(
             controller.command(bad)
     status = run_cycles(controller, 5)
     wanted = controller.motor_rpm_for(good)
+    assert all(math.isfinite(rpm) for rpm in status.setpoint_rpm)
+    assert list(status.setpoint_rpm) == pytest.approx(wanted)
     for wheel, rpm in zip(status.wheels, wanted, strict=True):
         assert wheel.velocity_rpm == pytest.approx(rpm, abs=1.0)
     assert all(math.isfinite(state["velocity_rpm"]) for state in drives.status())
@@ -102,23 +120,34 @@ def test_drive_fault_stops_the_others_reports_its_code_and_resets(
     controller: MotorController, drives: DrivesProcess
 ) -> None:
     """GIVEN the robot driving WHEN drive 3 faults with 0x2310 (overcurrent) THEN the controller reports a
-    drive
-    fault with that code, the others quick-stop, commands are refused; after reset_faults all run again."""
+    drive fault with that code, the others quick-stop, commands are refused; after reset_faults all run
+    again."""
     run_cycles(controller, 25, twist=Twist(0.2, 0.0, 0.0))
     assert drives.ask("fault 3 0x2310") == "ok fault 3"
-    status = run_cycles(controller, 50, until=lambda s: s.mode == "fault")
+    status = run_cycles(
+        controller,
+        cycles_for(controller.can.tpdo_period_ms / 1000.0 + 0.5),
+        until=lambda s: s.mode == "fault",
+    )
     assert status.mode == "fault"
     assert [(fault.node_id, fault.reason, fault.error_code) for fault in status.faults] == [
         (3, "drive fault", 0x2310)
     ]
     with pytest.raises(MotorError, match="0x2310"):
         controller.command(Twist(0.2, 0.0, 0.0))
-    status = run_cycles(controller, 10)
+    status = run_cycles(
+        controller, 25, until=lambda s: all(w.state in ("FAULT", "QUICK STOP ACTIVE") for w in s.wheels)
+    )
     states = {wheel.node_id: wheel.state for wheel in status.wheels}
     assert states[3] == "FAULT"
     assert {states[1], states[2], states[4]} == {"QUICK STOP ACTIVE"}
     controller.reset_faults()
-    status = run_cycles(controller, 25, twist=Twist(0.1, 0.0, 0.0))
+    status = run_cycles(
+        controller,
+        25,
+        twist=Twist(0.1, 0.0, 0.0),
+        until=lambda s: all(w.state == "OPERATION ENABLED" for w in s.wheels),
+    )
     assert status.mode == "running" and not status.faults
     assert all(wheel.state == "OPERATION ENABLED" for wheel in status.wheels)
 
@@ -131,10 +160,21 @@ def test_lost_heartbeat_stops_the_others_and_raises_a_fault(
     run_cycles(controller, 25, twist=Twist(0.2, 0.0, 0.0))
     assert drives.ask("mute 4") == "ok mute 4"
     try:
-        status = run_cycles(controller, 60, twist=None, until=lambda s: s.mode == "fault")
+        muted_s = time.monotonic()
+        status = run_cycles(
+            controller,
+            cycles_for(controller.can.heartbeat_timeout_ms / 1000.0),
+            twist=Twist(0.2, 0.0, 0.0),
+            until=lambda s: s.mode == "fault",
+        )
         assert status.mode == "fault"
         assert [(fault.node_id, fault.reason) for fault in status.faults] == [(4, "heartbeat lost")]
-        status = run_cycles(controller, 10)
+        # Not before the consumer timeout less one heartbeat period (the last heartbeat may be that old).
+        heartbeat_period_s = controller.can.heartbeat_period_ms / 1000.0
+        assert time.monotonic() - muted_s > controller.can.heartbeat_timeout_ms / 1000.0 - heartbeat_period_s
+        status = run_cycles(
+            controller, 25, until=lambda s: all(s.wheels[i].state == "QUICK STOP ACTIVE" for i in range(3))
+        )
         states = {wheel.node_id: wheel.state for wheel in status.wheels}
         assert {states[1], states[2], states[3]} == {"QUICK STOP ACTIVE"}
     finally:
@@ -170,19 +210,44 @@ def test_an_unplugged_adapter_is_a_motor_error(tmp_path: Path) -> None:
     unplugged) THEN the next control cycles raise a one-line MotorError naming the bus, not a python-can
     exception."""
     process = DrivesProcess(tmp_path)
-    controller = MotorController.from_profile(
-        load_profile("donkey"),
-        MonotonicClock(),
-        can=slcan_config(process.path),
-        bus_options={"sleep_after_open": 0},
-    )
-    controller.start()
     try:
-        run_cycles(controller, 5, twist=Twist(0.1, 0.0, 0.0))
-        process.process.kill()
-        process.process.wait(timeout=10)
-        with pytest.raises(MotorError, match="CAN bus error") as caught:
-            run_cycles(controller, 50, twist=Twist(0.1, 0.0, 0.0))
-        assert "\n" not in str(caught.value)
+        controller = MotorController.from_profile(
+            load_profile("donkey"),
+            MonotonicClock(),
+            can=slcan_config(process.path),
+            bus_options={"sleep_after_open": 0},
+        )
+        controller.start()
+        try:
+            run_cycles(controller, 5, twist=Twist(0.1, 0.0, 0.0))
+            process.process.kill()
+            process.process.wait(timeout=10)
+            with pytest.raises(MotorError, match="CAN bus error") as caught:
+                run_cycles(controller, 50, twist=Twist(0.1, 0.0, 0.0))
+            assert "\n" not in str(caught.value)
+        finally:
+            controller.backend.close()
     finally:
-        controller.backend.close()
+        process.kill()
+
+
+def test_a_power_cycled_drive_is_reported_and_configured_again(
+    controller: MotorController, drives: DrivesProcess
+) -> None:
+    """GIVEN the robot driving WHEN drive 1 is power-cycled in the other process THEN the controller reports
+    'drive restarted' for node 1 and quick-stops the others; WHEN reset_faults THEN all four run again,
+    drive 1 configured anew over SDO through the adapter. A garbled stdin command gets a one-line error."""
+    assert drives.ask("restart x").startswith("error: cannot run 'restart x'; use fault NODE CODE")
+    run_cycles(controller, 25, twist=Twist(0.2, 0.0, 0.0))
+    assert drives.ask("restart 1") == "ok restart 1"
+    status = run_cycles(controller, cycles_for(0.5), until=lambda s: s.mode == "fault")
+    assert [(fault.node_id, fault.reason) for fault in status.faults] == [(1, "drive restarted")]
+    controller.reset_faults()
+    status = run_cycles(
+        controller,
+        cycles_for(0.5),
+        twist=Twist(0.2, 0.0, 0.0),
+        until=lambda s: all(w.state == "OPERATION ENABLED" and abs(w.velocity_rpm) > 100 for w in s.wheels),
+    )
+    assert status.mode == "running" and not status.faults
+    assert all(wheel.state == "OPERATION ENABLED" and wheel.velocity_rpm > 100 for wheel in status.wheels)

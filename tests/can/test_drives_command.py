@@ -35,10 +35,41 @@ def test_bad_input_exits_two_with_one_line(tmp_path: Path, extra: list[str], pro
     assert "; " in lines[0]
 
 
-def test_missing_folder_is_reported(tmp_path: Path) -> None:
-    """GIVEN a --slcan path in a folder that does not exist WHEN started THEN exit 2 says to create it."""
-    result = run_pnav("drives", "--slcan", str(tmp_path / "nope" / "can0"))
-    assert result.returncode == 2 and "create it first" in result.stderr
+def assert_one_line_error(result: subprocess.CompletedProcess[str], problem: str, fix: str) -> None:
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pnav drives: error: "), result.stderr
+    assert problem in lines[0] and fix in lines[0]
+
+
+def test_unusable_paths_are_reported(tmp_path: Path) -> None:
+    """GIVEN a --slcan path in a missing folder, a --slcan path that is a regular file, or an --eds path
+    that is a file WHEN started THEN each exits 2 with one line naming the path and what to do."""
+    assert_one_line_error(
+        run_pnav("drives", "--slcan", str(tmp_path / "nope" / "can0")), "does not exist", "create it first"
+    )
+    occupied = tmp_path / "occupied"
+    occupied.write_text("not a pty", encoding="utf-8")
+    assert_one_line_error(
+        run_pnav("drives", "--slcan", str(occupied)), "exists and is not a symlink", "choose a new path"
+    )
+    assert occupied.read_text(encoding="utf-8") == "not a pty"
+    assert_one_line_error(
+        run_pnav("drives", "--slcan", str(tmp_path / "can0"), "--eds", str(occupied)),
+        "cannot write the EDS files",
+        "give a writable folder",
+    )
+    assert not (tmp_path / "can0").is_symlink()
+
+
+def test_help_lists_the_options_and_the_stdin_commands() -> None:
+    """GIVEN pnav drives --help WHEN run THEN it exits 0 and names every option and every stdin command."""
+    result = run_pnav("drives", "--help")
+    assert result.returncode == 0
+    for word in ("--slcan", "--nodes", "--profile", "--tick-ms", "--eds", "fault NODE CODE", "restart NODE"):
+        assert word in result.stdout
+    missing = run_pnav("drives")
+    assert missing.returncode == 2 and "--slcan" in missing.stderr
 
 
 def test_prints_the_pty_writes_eds_and_cleans_up_on_sigterm(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from pnav.motors import od402
 from pnav.motors.controller import MotorController
 from pnav.motors.interface import CanConfig
 from pnav.motors.kinematics import Twist
@@ -16,24 +17,13 @@ from pnav_sim.drives.drive import EMCY_RPDO_TIMEOUT
 from pnav_sim.drives.lockstep import LockstepClock
 from pnav_sim.drives.rig import VirtualDriveRig
 
-CYCLE_S = 0.02
+from .conftest import CYCLE_S, lockstep_rig
 
 
 @pytest.fixture
 def lockstep() -> Iterator[tuple[MotorController, VirtualDriveRig, LockstepClock]]:
-    profile = load_profile("donkey")
-    clock = LockstepClock()
-    rig = VirtualDriveRig(profile, clock, with_adapter=False)
-    clock.attach(rig.bank, rig.channel)
-    can = CanConfig.from_profile(profile)
-    can = dataclasses.replace(can, interface="virtual", channel=rig.channel)
-    controller = MotorController.from_profile(profile, clock, can=can)
-    controller.start()
-    try:
-        yield controller, rig, clock
-    finally:
-        controller.shutdown()
-        rig.close()
+    with lockstep_rig() as run:
+        yield run.controller, run.rig, run.clock
 
 
 def test_wheels_accelerate_no_faster_than_the_profile_allows(
@@ -122,3 +112,34 @@ def test_differential_base_with_a_vendor_eds_turns_and_integrates_yaw(tmp_path: 
     finally:
         controller.shutdown()
         rig.close()
+
+
+def test_a_restarted_drive_stops_the_robot_and_is_configured_again_on_reset() -> None:
+    """GIVEN the robot driving at 0.2 m/s WHEN drive 2 loses power and boots again (its settings gone) THEN
+    within two cycles the controller reports 'drive restarted' for node 2 alone and quick-stops the others;
+    WHEN reset_faults THEN drive 2 is configured again (heartbeat, profile velocity mode, ramps) and all
+    four drive at the commanded speed."""
+    with lockstep_rig() as run:
+        twist = Twist(0.2, 0.0, 0.0)
+        run.cycles(25, twist)
+        drive = run.rig.bank.drives[2]
+        drive.power_cycle()
+        statuses = run.cycles(2)
+        assert statuses[-1].mode == "fault"
+        assert [(fault.node_id, fault.reason) for fault in statuses[-1].faults] == [(2, "drive restarted")]
+        run.cycles(25)
+        states = {state.node_id: state.state for state in run.rig.bank.wheel_states()}
+        assert states == {
+            1: "QUICK STOP ACTIVE",
+            2: "SWITCH ON DISABLED",
+            3: "QUICK STOP ACTIVE",
+            4: "QUICK STOP ACTIVE",
+        }
+        assert drive.node.sdo[od402.MODES_OF_OPERATION].raw == 0  # the power cycle lost the mode
+        run.controller.reset_faults()
+        assert drive.node.sdo[od402.MODES_OF_OPERATION].raw == od402.PROFILE_VELOCITY_MODE
+        assert drive.node.sdo[od402.HEARTBEAT_TIME].raw == run.controller.can.heartbeat_period_ms
+        status = run.cycles(50, twist)[-1]
+        assert status.mode == "running" and not status.faults
+        wanted = run.controller.motor_rpm_for(twist)
+        assert [wheel.velocity_rpm for wheel in status.wheels] == pytest.approx(wanted, abs=1.0)

@@ -87,6 +87,7 @@ def test_motor_share_of_the_breakdown_spans_the_papers_range(model: DriveTrainMo
     totals = [motor_w + other_w for motor_w, other_w in scenarios.values()]
     assert min(totals) >= 30.0 * 0.9 and max(totals) <= 90.0 * 1.1
     assert scenarios[3][0] > 1.22 * scenarios[2][0]  # 1000 -> 2000 RPM adds more than 22 % motor power
+    assert sum(scenarios[4]) < sum(scenarios[2])  # "less than that of scenario 2" (not always moving)
 
 
 def test_acceleration_draws_more_current_than_cruising(model: DriveTrainModel) -> None:

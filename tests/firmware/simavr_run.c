@@ -1,10 +1,11 @@
 /* A minimal simavr runner for the firmware's own checks (tests/firmware): loads the .elf as an
- * ATmega2560 at 16 MHz, holds A0..A7 at given millivolts, injects host bytes at given times, and prints
- * every UART byte and PORTA change with its simulated time. The full rig (ptys, lock-step, faults) is
- * hil/harness; this only has to show that the binary boots and speaks.
+ * ATmega2560 at 16 MHz, holds A0..A7 at given millivolts, injects host bytes at given times, and
+ * prints every UART byte and PORTA change with its simulated time. The full rig (ptys, lock-step,
+ * faults) is hil/harness; this only has to show that the binary boots and speaks.
  *
  * usage: simavr_run FIRMWARE.elf RUN_MS [adc:CH=MV ...] [in:MS:HEX ...] [eeprom:FILE]
- * output: "U <us> <byte hex>", "P <us> <porta hex>", finally "END <cycles> <adc conversions started>"
+ * output: "U <us> <byte hex>", "P <us> <porta hex>", finally "END <cycles> <adc conversions
+ * started>"
  */
 #include <avr_adc.h>
 #include <avr_eeprom.h>
@@ -18,6 +19,7 @@
 #include <string.h>
 
 #define MAX_INPUTS 64
+#define MAX_STEPS 16
 #define EEPROM_BYTES 4096
 
 static avr_t* avr;
@@ -32,9 +34,20 @@ struct input {
 };
 static struct input inputs[MAX_INPUTS];
 static int input_count;
+
+struct adc_step {
+  unsigned long long at_cycle;
+  int channel;
+  int millivolts;
+  int done;
+};
+static struct adc_step steps[MAX_STEPS];
+static int step_count;
 static int uart_room = 1;
 
-static unsigned long long now_us(void) { return avr->cycle / 16; }
+static unsigned long long now_us(void) {
+  return avr->cycle / 16;
+}
 
 static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
@@ -81,7 +94,8 @@ static int hex_nibble(char c) {
 
 int main(int argc, char** argv) {
   if (argc < 3) {
-    fprintf(stderr, "usage: %s FIRMWARE.elf RUN_MS [adc:CH=MV] [in:MS:HEX] [eeprom:FILE]\n", argv[0]);
+    fprintf(stderr, "usage: %s FIRMWARE.elf RUN_MS [adc:CH=MV] [in:MS:HEX] [eeprom:FILE]\n",
+            argv[0]);
     return 2;
   }
   elf_firmware_t firmware;
@@ -102,14 +116,20 @@ int main(int argc, char** argv) {
   avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
   flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
   avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), on_uart_xon, NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), on_uart_xoff,
-                          NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('A'), IOPORT_IRQ_PIN_ALL), on_porta, NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER), on_adc_start, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                          on_uart_out, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                          on_uart_xon, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                          on_uart_xoff, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('A'), IOPORT_IRQ_PIN_ALL),
+                          on_porta, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
+                          on_adc_start, NULL);
 
   const char* eeprom_path = NULL;
+  uint32_t watch_pc = 0;
+  unsigned long long watch_hits = 0;
   unsigned long long run_ms = strtoull(argv[2], NULL, 10);
   for (int i = 3; i < argc; i++) {
     if (strncmp(argv[i], "adc:", 4) == 0) {
@@ -118,7 +138,8 @@ int main(int argc, char** argv) {
         fprintf(stderr, "simavr_run: bad %s (want adc:CH=MV, CH 0..7)\n", argv[i]);
         return 2;
       }
-      avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + channel), (uint32_t)millivolts);
+      avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + channel),
+                    (uint32_t)millivolts);
     } else if (strncmp(argv[i], "in:", 3) == 0 && input_count < MAX_INPUTS) {
       struct input* in = &inputs[input_count++];
       char* hex = strchr(argv[i] + 3, ':');
@@ -128,6 +149,17 @@ int main(int argc, char** argv) {
       for (; hex[0] && hex[1] && in->length < 256; hex += 2) {
         in->bytes[in->length++] = (unsigned char)(hex_nibble(hex[0]) * 16 + hex_nibble(hex[1]));
       }
+    } else if (strncmp(argv[i], "adcat:", 6) == 0 && step_count < MAX_STEPS) {
+      struct adc_step* step = &steps[step_count++];
+      unsigned long long at_ms = 0;
+      if (sscanf(argv[i] + 6, "%llu:%d=%d", &at_ms, &step->channel, &step->millivolts) != 3 ||
+          step->channel < 0 || step->channel > 7) {
+        fprintf(stderr, "simavr_run: bad %s (want adcat:MS:CH=MV)\n", argv[i]);
+        return 2;
+      }
+      step->at_cycle = at_ms * 16000ULL;
+    } else if (strncmp(argv[i], "watch:", 6) == 0) {
+      watch_pc = (uint32_t)strtoul(argv[i] + 6, NULL, 16);
     } else if (strncmp(argv[i], "eeprom:", 7) == 0) {
       eeprom_path = argv[i] + 7;
     } else {
@@ -154,9 +186,18 @@ int main(int argc, char** argv) {
     for (int i = 0; i < input_count; i++) {
       struct input* in = &inputs[i];
       while (in->next < in->length && avr->cycle >= in->at_cycle && uart_room) {
-        avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT), in->bytes[in->next++]);
+        avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT),
+                      in->bytes[in->next++]);
       }
     }
+    for (int i = 0; i < step_count; i++) {
+      if (!steps[i].done && avr->cycle >= steps[i].at_cycle) {
+        avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + steps[i].channel),
+                      (uint32_t)steps[i].millivolts);
+        steps[i].done = 1;
+      }
+    }
+    if (watch_pc && avr->pc == watch_pc) watch_hits++;
     int state = avr_run(avr);
     if (state == cpu_Done || state == cpu_Crashed) {
       printf("CRASH %d\n", state);
@@ -171,6 +212,7 @@ int main(int argc, char** argv) {
     if (file && desc.ee) fwrite(desc.ee, 1, EEPROM_BYTES, file);
     if (file) fclose(file);
   }
+  if (watch_pc) printf("W %llu\n", watch_hits);
   printf("END %llu %llu\n", (unsigned long long)avr->cycle, adc_starts);
   return 0;
 }

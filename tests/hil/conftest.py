@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -65,8 +64,3 @@ def firmware_elf() -> Path:
         if error or not elf.is_file():
             _unavailable(f"`make firmware` did not produce {elf}:\n{error}")
     return elf
-
-
-@pytest.fixture()
-def link_dir(tmp_path: Path) -> Iterator[Path]:
-    yield tmp_path

@@ -1,11 +1,14 @@
 """The harness on its own, running its SELF-TEST firmware (hil/harness/selftest/selftest.c, not the product
 firmware): UART bridge both ways, ADC feeding, pin reports, reset causes, EEPROM file, unplug, several
-boards, wire faults, UART timing, lock-step determinism. Everything runs in lock-step simulated time."""
+boards, wire faults, sensor faults, UART timing, lock-step determinism, real-time pacing. All but the
+pacing test run in lock-step simulated time."""
 
 from __future__ import annotations
 
 import re
 import subprocess
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -33,19 +36,19 @@ def ask(board: VirtualBoard, client: PtyClient, line: str, duration_us: float = 
 
 
 @pytest.fixture()
-def board(harness_path: Path, selftest_elf: Path, tmp_path: Path) -> VirtualBoard:
+def board(harness_path: Path, selftest_elf: Path, tmp_path: Path) -> Iterator[VirtualBoard]:
     vb = VirtualBoard(selftest_elf, tmp_path / "pdms0", harness=harness_path, eeprom_path=tmp_path / "ee.bin")
     vb.start()
-    yield vb  # type: ignore[misc]
+    yield vb
     vb.close()
 
 
 @pytest.fixture()
-def client(board: VirtualBoard) -> PtyClient:
+def client(board: VirtualBoard) -> Iterator[PtyClient]:
     c = PtyClient(board.link_path)
     board.advance_us(BOOT_US, c)
     assert c.take() == b"selftest ready\n"
-    yield c  # type: ignore[misc]
+    yield c
     c.close()
 
 
@@ -339,3 +342,49 @@ def test_injected_hang_is_cured_by_the_watchdog_reset(board: VirtualBoard, clien
     assert [e.fields["by"] for e in board.events("reset")] == ["chip"]
     assert ask(board, client, "cause") == "cause 08\n"
     assert ask(board, client, "ping") == "pong\n"
+
+
+def test_stuck_and_saturated_sensors(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the input_12v rail (ACS712-05B on A1) at 2 A
+    WHEN the sensor gets stuck and the rail changes, then it is released, then it saturates high and low
+    THEN a stuck sensor keeps its old output (no noise), a released one follows the rail again, and a
+    saturated one sits at the ADC's full scale or zero."""
+
+    def a1() -> int:
+        board.advance_us(2_000.0, client)  # every channel converted again
+        return int(ask(board, client, "adc", 2_000.0).split()[2])
+
+    assert board.set_rail_current("input_12v", 2.0) == 1
+    assert abs(a1() - adc_code(2870.0)) <= 2  # 2500 mV + 2 A * 185 mV/A, noise 3.5 mV rms
+    board.stick_sensor(1)
+    stuck = a1()
+    board.set_rail_current("input_12v", -3.0)
+    assert [a1() for _ in range(3)] == [stuck] * 3
+    board.release_sensor(1)
+    assert abs(a1() - adc_code(2500.0 - 3 * 185.0)) <= 2
+    board.saturate_sensor(1, high=True)
+    assert a1() == 1023
+    board.saturate_sensor(1, high=False)
+    assert a1() == 0
+
+
+def test_realtime_mode_is_paced_to_the_wall_clock(
+    harness_path: Path, selftest_elf: Path, tmp_path: Path
+) -> None:
+    """GIVEN a board in real-time mode
+    WHEN about one second of wall time passes
+    THEN simulated time has moved by about as much and never ran ahead of the wall clock, and lock-step
+    commands are refused until real-time mode is switched off."""
+    with VirtualBoard(selftest_elf, tmp_path / "rt", harness=harness_path, realtime=True) as vb:
+        started = time.monotonic()
+        first_us = vb.stats().t_us
+        time.sleep(1.0)
+        sim_s = (vb.stats().t_us - first_us) / 1e6
+        wall_s = time.monotonic() - started
+        assert sim_s <= wall_s + 0.01
+        assert sim_s >= 0.3 * wall_s  # a loaded 2-core machine may not keep up; it must still run
+        with pytest.raises(HarnessError, match="lock-step"):
+            vb.advance_us(1000.0)
+        vb.set_realtime(False)
+        before_us = vb.stats().t_us
+        assert vb.advance_us(1000.0) == pytest.approx(before_us + 1000.0, abs=0.1)

@@ -98,9 +98,9 @@ def test_handshake_reports_hash_channel_table_and_reset_cause(rig: Rig) -> None:
         )
     relays = {r.relay: r for r in rig.host.of_type(wire.RelayInfo) if r.request_id == 1}
     for table in PROFILE.tables("relays"):
-        entry = relays[table.get_int("index")]
-        assert (entry.name, entry.pin, entry.active_low) == (table.get_str("name"), 22 + entry.relay, True)
-        assert (entry.boot_on, entry.safe_on) == (table.get_bool("boot_on"), table.get_bool("safe_on"))
+        relay = relays[table.get_int("index")]
+        assert (relay.name, relay.pin, relay.active_low) == (table.get_str("name"), 22 + relay.relay, True)
+        assert (relay.boot_on, relay.safe_on) == (table.get_bool("boot_on"), table.get_bool("safe_on"))
 
     wrong = rig.host.command(
         wire.Hello(
@@ -194,9 +194,9 @@ def test_set_relays_changes_pins_within_2ms_and_acks_after(rig: Rig) -> None:
 # 4 -------------------------------------------------------------------------------------------------------
 def test_overcurrent_trips_latches_reports_and_rearms(rig: Rig) -> None:
     """GIVEN motor relay on and a 3 A / 50 ms limit on the motor rail (INA169, A0)
-    WHEN the rail carries 2.9 A for 200 ms, then 4 A
-    THEN 2.9 A never trips; 4 A opens the motor relay within 50 ms + 2 ms (not before ~50 ms), a FAULT
-    overcurrent names channel 0, the relay stays off while latched (SET_RELAYS is refused), and after
+    WHEN the rail carries 2.9 A for 200 ms, a 4 A pulse of 40 ms, then 4 A
+    THEN neither 2.9 A nor the short pulse trips; 4 A opens the motor relay after 50 ms and within 52 ms,
+    a FAULT overcurrent names channel 0, the relay stays off while latched (SET_RELAYS is refused), and after
     CLEAR_FAULTS the relay can be switched on and trips again on the next overcurrent."""
     rig.boot()
     rig.stream(0)
@@ -209,6 +209,11 @@ def test_overcurrent_trips_latches_reports_and_rearms(rig: Rig) -> None:
     rig.board.set_rail_current("motor_24v", 2.9)
     rig.host.run_us(200_000)
     assert rig.relay_on(MOTORS)
+    rig.board.inject_overcurrent("motor_24v", 4.0)
+    rig.host.run_us(40_000)
+    rig.board.set_rail_current("motor_24v", 1.0)
+    rig.host.run_us(100_000)
+    assert rig.relay_on(MOTORS)
 
     for attempt in range(2):
         start_us = rig.board.now_us
@@ -218,7 +223,7 @@ def test_overcurrent_trips_latches_reports_and_rearms(rig: Rig) -> None:
         offs = [e for e in rig.pin_changes_since(start_us) if not rig.relay_on(MOTORS, e)]
         assert offs, f"attempt {attempt}: the motor relay did not open"
         trip_after_us = offs[0].t_us - start_us
-        assert 45_000 <= trip_after_us <= 52_000, trip_after_us
+        assert 50_000 <= trip_after_us <= 52_000, trip_after_us
         faults = [f for f in rig.host.of_type(wire.Fault, mark) if f.kind == wire.FaultKind.OVERCURRENT]
         assert faults and faults[0].channel == 0 and faults[0].value_milli > 3000
         rig.board.set_rail_current("motor_24v", 1.0)
@@ -247,8 +252,9 @@ def test_heartbeat_silence_puts_relays_in_safe_state(rig: Rig) -> None:
     )
     assert isinstance(rig.relays(0b0011, 0b0001), wire.Ack)
     rig.host.run_us(150_000)
-    last_heartbeat_us = rig.host._next_heartbeat_us - HEARTBEAT_PERIOD_US
     rig.host.heartbeats = False
+    last_heartbeat_us = rig.host.last_heartbeat_us
+    assert last_heartbeat_us is not None
     mark = len(rig.host.received)
     rig.host.run_us(600_000, step_us=1_000)
     to_safe = [
@@ -407,19 +413,19 @@ def test_sixty_seconds_at_max_stream_rate_lose_nothing(sixty_seconds: LongRun) -
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="firmware sends ~852 TELEMETRY/s when configured for 1000 Hz (reported to firmware)"
-)
 def test_sixty_seconds_at_max_stream_rate_keep_the_rate(sixty_seconds: LongRun) -> None:
     """GIVEN the same 60 s run
     WHEN the frames are counted
-    THEN the board accepted 1 kHz and delivered it: 60,000 frames within 1 %, device timestamps 1 ms apart."""
+    THEN the board accepted 1 kHz and delivered it: 60,000 frames within 1 %, device timestamps increasing and
+    1 ms apart on average (single windows jitter by a few conversions, up to ~0.5 ms)."""
     run = sixty_seconds
     assert run.config_rate_hz == wire.MAX_STREAM_RATE_HZ
     expected = 60 * wire.MAX_STREAM_RATE_HZ
     assert abs(len(run.telemetry) - expected) <= 0.01 * expected
-    spacing_us = np.diff([t.timestamp_us for t in run.telemetry])
-    assert abs(float(np.median(spacing_us)) - 1e6 / wire.MAX_STREAM_RATE_HZ) <= 10
+    stamps = np.array([t.timestamp_us for t in run.telemetry], dtype=np.int64)
+    mean_spacing_us = float(stamps[-1] - stamps[0]) / (len(stamps) - 1)
+    assert abs(mean_spacing_us - 1e6 / wire.MAX_STREAM_RATE_HZ) <= 10
+    assert np.all(np.diff(stamps) > 0)
 
 
 # 9 -------------------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import serial
+from rosbags.highlevel import AnyReader
 
 from pnav import protocol as wire
 from pnav.board_profile import BoardProfile, load_board_profile
@@ -22,6 +23,7 @@ from pnav.link.transport import PortError, SerialTransport
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fake_board import FakeBoard, LockstepClock, RealtimeFake
+from fake_tegrastats import fake_tegrastats
 
 
 @pytest.fixture
@@ -323,3 +325,68 @@ def test_cli_profile_without_board_tables(tmp_path: Path) -> None:
     """GIVEN the TurtleBot profile (no power board tables) WHEN `pnav monitor` THEN exit 2, one line."""
     result = run_pnav("monitor", "--port", str(tmp_path / "none"), "--profile", "turtlebot_waffle")
     assert result.returncode == 2 and result.stderr.count("\n") == 1 and "[board] is missing" in result.stderr
+
+
+def test_cli_monitor_live_stops_on_sigint(fake: FakeBoard) -> None:
+    """GIVEN `pnav monitor` in live mode WHEN it gets SIGINT THEN it exits 130 after drawing the table
+    and has let go of the port (the port can be opened exclusively again)."""
+    import signal
+    import time
+
+    with RealtimeFake(fake):
+        process = subprocess.Popen(
+            [sys.executable, "-m", "pnav", "monitor", "--port", str(fake.link), "--refresh-hz", "5"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and fake.executed["CONFIGURE_STREAM"] == 0:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        process.send_signal(signal.SIGINT)
+        stdout, stderr = process.communicate(timeout=30)
+    assert process.returncode == 130, stderr
+    assert "motor_24v" in stdout and "compute_19v5" in stdout
+    SerialTransport.open(fake.link).close()
+
+
+def test_cli_record_with_jetson_rails(fake: FakeBoard, tmp_path: Path) -> None:
+    """GIVEN a board and a tegrastats binary on PATH (the test double of fake_tegrastats.py)
+    WHEN `pnav record --duration 2 --jetson tegrastats` THEN the bag holds the board's windows and the
+    Jetson's rails, and the command prints its counts."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    fake_tegrastats(bin_dir)
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}"}
+    with RealtimeFake(fake):
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pnav",
+                "record",
+                "--port",
+                str(fake.link),
+                "--out",
+                str(tmp_path / "bag"),
+                "--duration",
+                "2",
+                "--jetson",
+                "tegrastats",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=env,
+            check=False,
+        )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.splitlines()[-1])
+    with AnyReader([tmp_path / "bag"]) as reader:
+        topics = {c.topic: c.msgcount for c in reader.connections}
+        jetson = [c for c in reader.connections if c.topic == "/jetson/power"]
+        messages = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=jetson)]
+    assert topics["/pdms/power"] == summary["telemetry_windows"] >= 150
+    assert topics["/jetson/power"] >= 1 and len(messages[0].rails) >= 3
+    assert float(messages[0].power_mw.sum()) > 0

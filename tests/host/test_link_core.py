@@ -5,6 +5,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from pnav import protocol as wire
 from pnav.link.core import (
     BoardReset,
@@ -179,3 +182,21 @@ def test_board_that_forgot_the_host_is_handshaken_again() -> None:
         core.receive(peer.frame(wire.Telemetry(timestamp_us=seq * 1000, sample_seq=seq, channel_mask=1)), 0.3)
     assert core.counters.board_resets == 1
     assert any(isinstance(event, BoardReset) for event in core.take_events())
+
+
+@settings(max_examples=200)
+@given(chunks=st.lists(st.binary(min_size=0, max_size=80), min_size=1, max_size=20))
+def test_garbage_never_crashes_the_core_or_sends_a_command(chunks: list[bytes]) -> None:
+    """GIVEN a connected core WHEN random bytes arrive (between valid telemetry frames) THEN it never
+    raises, keeps counting telemetry, and sends nothing but HEARTBEAT or HELLO (never a command)."""
+    core, peer = LinkCore(LinkSettings(stall_timeout_s=1e9)), Peer()
+    connect(core, peer)
+    now_s = 0.0
+    for index, chunk in enumerate(chunks):
+        now_s += 0.01
+        valid = peer.frame(wire.Telemetry(timestamp_us=index * 10_000, sample_seq=index, channel_mask=1))
+        core.receive(chunk + b"\x00" + valid, now_s)
+        core.tick(now_s)
+        for message in peer.sent(core):
+            assert isinstance(message, (wire.Heartbeat, wire.Hello))
+    assert core.counters.telemetry_frames >= 1

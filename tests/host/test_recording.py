@@ -166,3 +166,18 @@ def test_rrd_and_bag_together(tmp_path: Path, profile: BoardProfile) -> None:
     with AnyReader([tmp_path / "both"]) as reader:
         assert {c.topic: c.msgcount for c in reader.connections}["/pdms/power"] == 50
     assert (tmp_path / "both.rrd").stat().st_size > 0
+
+
+def test_link_stats_message_carries_every_link_counter(tmp_path: Path, profile: BoardProfile) -> None:
+    """GIVEN the link core's counters WHEN recorded THEN every counter is a LinkStats field and reads back."""
+    from pnav.link.core import LinkCore
+
+    counters = LinkCore().link_counters()
+    counters = {name: index + 1 for index, name in enumerate(counters)}
+    bag = tmp_path / "link"
+    with BagRecorder(bag, relay_names(profile)) as recorder:
+        recorder.link_stats(1_000, counters)
+    with AnyReader([bag]) as reader:
+        ((connection, _, raw),) = list(reader.messages())
+        message = reader.deserialize(raw, connection.msgtype)
+    assert {name: getattr(message, name) for name in counters} == counters

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import stat
 import subprocess
 import sys
 import time
@@ -13,15 +12,15 @@ from pathlib import Path
 import pytest
 
 from pnav.jetson.reader import TegrastatsReader, TegrastatsSource
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fake_tegrastats import fake_tegrastats, sample_lines
+
 from pnav.jetson.tegrastats import MalformedLineError, ParseCounters, parse_line, parse_lines
 
 DATA = Path(__file__).resolve().parent.parent / "data" / "tegrastats"
 REAL = DATA / "xavier_nano.txt"
 CONSTRUCTED = DATA / "constructed.txt"
-
-
-def sample_lines(path: Path) -> list[str]:
-    return [line for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
 
 
 def test_real_nano_line() -> None:
@@ -174,22 +173,6 @@ def test_cli_missing_file_is_one_line_exit_2(tmp_path: Path) -> None:
     result = run_pnav("tegrastats", str(tmp_path / "nope.txt"))
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "does not exist" in result.stderr
-
-
-def fake_tegrastats(tmp_path: Path) -> Path:
-    """A stand-in for NVIDIA's tegrastats binary (which cannot run off a Jetson; a test double):
-    it honours --interval and prints the real captured lines, plus one malformed line, in a loop."""
-    lines = tmp_path / "lines.txt"
-    lines.write_text("\n".join([*sample_lines(REAL), "garbage line"]) + "\n")
-    script = tmp_path / "tegrastats"
-    script.write_text(
-        "#!/bin/sh\n"
-        'interval=1000\nwhile [ $# -gt 0 ]; do [ "$1" = --interval ] && interval=$2; shift; done\n'
-        'delay=$(awk "BEGIN {print $interval/1000}")\n'
-        f'while true; do cat "{lines}"; sleep "$delay"; done\n'
-    )
-    script.chmod(script.stat().st_mode | stat.S_IXUSR)
-    return script
 
 
 def test_reader_runs_the_binary_with_interval(tmp_path: Path) -> None:

@@ -19,12 +19,12 @@ import pnav.protocol as proto
         (proto.Heartbeat(host_uptime_ms=-1), ["Heartbeat.host_uptime_ms", "0..4294967295"]),
         (proto.Reboot(confirm=1), ["Reboot.confirm", "45063..45063"]),
         (proto.SetCalibration(gain_ppm=0), ["SetCalibration.gain_ppm", "1000..100000000"]),
-        (proto.SetCalibration(sensor=9), ["SetCalibration.sensor", "SensorType", "ACS712_05B=1"]),
-        (proto.ClearFaults(fault_mask=0x100), ["ClearFaults.fault_mask", "0x3f"]),
+        (proto.SetCalibration(sensor=9), ["SetCalibration.sensor", "SensorType", "ACS712_05B=1"]),  # type: ignore[arg-type]
+        (proto.ClearFaults(fault_mask=0x100), ["ClearFaults.fault_mask", "0x3f"]),  # type: ignore[arg-type]
         (proto.ChannelInfo(rail_name="x" * 13), ["ChannelInfo.rail_name", "12 printable ASCII"]),
         (proto.ChannelInfo(rail_name="tab\there"), ["ChannelInfo.rail_name", "printable"]),
         (proto.ChannelInfo(rail_name="née"), ["ChannelInfo.rail_name", "ASCII"]),
-        (proto.RelayInfo(active_low=2), ["RelayInfo.active_low", "bool"]),
+        (proto.RelayInfo(active_low=2), ["RelayInfo.active_low", "bool"]),  # type: ignore[arg-type]
         (
             proto.Telemetry(channel_mask=1, mean_milli=(40000, 0, 0, 0, 0, 0, 0, 0)),
             ["Telemetry.mean_milli[0]", "-32768..32767"],
@@ -66,5 +66,6 @@ def test_unmasked_channels_are_not_sent() -> None:
     message = proto.Telemetry(channel_mask=0b100, mean_milli=(9, 9, 5, 9, 9, 9, 9, 9))
     (frame,) = proto.FrameDecoder().feed(proto.encode_frame(message, 0))
     # THEN only channel 2 survives, the rest decode as 0, and the frame is 6 bytes per channel smaller
+    assert isinstance(frame.message, proto.Telemetry)
     assert frame.message.mean_milli == (0, 0, 5, 0, 0, 0, 0, 0)
     assert len(proto.encode_frame(message, 0)) == proto.MAX_FRAME_BYTES - 7 * 6

@@ -1,10 +1,12 @@
 """Fuzzing the Python FrameDecoder with seeded random and mutated inputs (the C++ one runs 1M under ASan in
 ctest).
 
-GIVEN inputs of four kinds (random bytes, valid frames with bit flips, byte-level mutations, frames glued
-with garbage), each followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN nothing
-raises, every delivered frame re-encodes to exactly its bytes, the probe after every input is decoded, and
-corrupted frames are accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs;
+GIVEN inputs of five kinds (random bytes, valid frames with bit flips, byte-level mutations, frames glued
+with garbage, and authentic frames: a valid CRC around a random or mutated payload of any message), each
+followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN nothing raises, every delivered
+frame re-encodes to exactly its bytes, an authentic frame is delivered exactly when the independent
+reference decoder of protocol/gen_vectors.py accepts its payload, the probe after every input is decoded,
+and corrupted frames are accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs;
 the `slow` test runs 1,000,000 when PNAV_SLOW_TESTS=1 (about 50 s), and `make bench` reports a
 1,000,000-input run too.
 """
@@ -15,8 +17,11 @@ import os
 import random
 
 import pytest
+from pdms_testlib import MODEL, ref_decode_payload
 
 import pnav.protocol as proto
+
+MESSAGES = sorted(MODEL.messages, key=lambda m: m.id)
 
 
 def make_valid(rng: random.Random) -> bytes:
@@ -44,15 +49,50 @@ def make_valid(rng: random.Random) -> bytes:
     return proto.encode_frame(message, seq)
 
 
+def make_authentic(rng: random.Random) -> tuple[bytes, bool]:
+    """A frame with a valid CRC around a random payload, or a valid payload with a byte flipped and/or its
+    length off by one; and whether the reference decoder accepts that payload."""
+    if rng.randrange(2):
+        message_def = rng.choice(MESSAGES)
+        payload = rng.randbytes(rng.randrange(proto.MAX_PAYLOAD_BYTES + 1))
+    else:
+        valid = proto.FrameDecoder().feed(make_valid(rng))[0].message
+        message_def = MODEL.messages_by_name[valid.MSG_ID.name]
+        buf = bytearray(proto.encode_payload(valid))
+        if buf and rng.randrange(2):
+            buf[rng.randrange(len(buf))] ^= 1 << rng.randrange(8)
+        resize = rng.randrange(4)
+        if resize == 0 and buf:
+            del buf[-1]
+        elif resize == 1 and len(buf) < proto.MAX_PAYLOAD_BYTES:
+            buf.append(rng.randrange(256))
+        payload = bytes(buf)
+    accept = ref_decode_payload(message_def, payload) is not None
+    return proto.encode_raw_frame(message_def.id, rng.randrange(256), payload), accept
+
+
 def fuzz(inputs: int, seed: int) -> dict[str, int]:
     rng = random.Random(seed)
     decoder = proto.FrameDecoder()
     probe_message = proto.Ack(request_id=0xABCD)
     probe = b"\x00" + proto.encode_frame(probe_message, 0)
-    stats = {"flipped": 0, "flipped_accepted": 0, "noncanonical": 0, "resync_failures": 0, "delivered": 0}
+    stats = dict.fromkeys(
+        (
+            "flipped",
+            "flipped_accepted",
+            "noncanonical",
+            "resync_failures",
+            "delivered",
+            "authentic",
+            "authentic_accepted",
+            "authentic_mismatches",
+        ),
+        0,
+    )
     for n in range(inputs):
-        kind = n % 4
+        kind = n % 5
         corrupted = False
+        accept: bool | None = None
         if kind == 0:
             data = bytes(
                 0 if rng.random() < 1 / 64 else rng.randrange(1, 256) for _ in range(rng.randrange(280))
@@ -77,6 +117,8 @@ def fuzz(inputs: int, seed: int) -> dict[str, int]:
             else:
                 del buf[at:]
             data = bytes(buf)
+        elif kind == 3:
+            data, accept = make_authentic(rng)
         else:
             data = b"".join(
                 rng.randbytes(rng.randrange(8)) + make_valid(rng) for _ in range(rng.randrange(1, 4))
@@ -89,6 +131,10 @@ def fuzz(inputs: int, seed: int) -> dict[str, int]:
             if again not in data + b"\x00":
                 stats["noncanonical"] += 1
         stats["delivered"] += len(frames)
+        if accept is not None:
+            stats["authentic"] += 1
+            stats["authentic_accepted"] += len(frames)
+            stats["authentic_mismatches"] += len(frames) != int(accept)
         if corrupted:
             stats["flipped"] += 1
             stats["flipped_accepted"] += bool(frames)
@@ -102,9 +148,12 @@ def check(stats: dict[str, int]) -> None:
     assert stats["noncanonical"] == 0
     assert stats["resync_failures"] == 0
     assert stats["flipped_accepted"] * 10000 <= stats["flipped"]
-    # every rejection path was exercised
+    assert stats["authentic_mismatches"] == 0
+    # every rejection path was exercised, and authentic frames took both ways often
     for counter in ("cobs_errors", "crc_errors", "overruns", "short_frames", "unknown_ids"):
         assert stats[f"counter_{counter}"] > 0, counter
+    assert stats["authentic_accepted"] * 10 > stats["authentic"]
+    assert stats["counter_bad_payload"] * 10 > stats["authentic"]
 
 
 def test_fuzz_50k() -> None:

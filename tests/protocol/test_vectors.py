@@ -78,3 +78,14 @@ def test_invalid_vector(vector: dict[str, Any]) -> None:
     assert feed_in(data, [max(len(data), 1)]) == want
     assert feed_in(data, [1]) == want
     assert feed_in(data, [3, 7, 64, 1, 200]) == want
+
+
+def test_a_frame_of_another_version_tells_which_version_the_peer_speaks() -> None:
+    # GIVEN the wrong_version vector (a valid CRC around version PROTOCOL_VERSION + 1)
+    vector = next(v for v in INVALID["vectors"] if v["name"] == "wrong_version")
+    decoder = proto.FrameDecoder()
+    assert decoder.last_bad_version is None
+    # WHEN fed THEN it is dropped as bad_version and its version byte is kept for the mismatch report
+    decoder.feed(bytes.fromhex(vector["input_hex"]))
+    assert decoder.counters.bad_version == 1
+    assert decoder.last_bad_version == proto.PROTOCOL_VERSION + 1

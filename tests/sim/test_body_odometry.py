@@ -173,7 +173,7 @@ def test_walls_stop_the_body_and_odometry_keeps_counting(profile_with: Callable[
         world.set_wheel_speeds([6.0, 6.0])
         world.step(10)
     assert world.true_pose[0] < 2.0 - 0.13
-    assert world.contact_steps > 0
+    assert world.wall_contact_steps > 0 and world.person_contact_steps == 0
     assert world.odometry.x_m > 2.0
 
 

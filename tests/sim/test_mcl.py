@@ -39,21 +39,24 @@ def drive_with_mcl(
     return history
 
 
-def test_converges_from_a_spread_start(turtlebot3: Layout, waffle: Profile) -> None:
-    """GIVEN 1000 particles spread uniformly over 1.2 m x 1.2 m and +-0.6 rad, off-centre from the true
-    pose (so the first estimate is wrong) WHEN the robot drives for 6 s THEN the estimate is within
-    0.1 m / 0.1 rad of the truth and the particle confidence has grown at least tenfold."""
-    world = World(turtlebot3, waffle, seed=11, people=0)
-    mcl = mcl_for(world, max_particles=1000, beams=60, seed=11)
+@pytest.mark.parametrize("seed", [11, 12, 15])
+def test_converges_from_a_spread_start(turtlebot3: Layout, waffle: Profile, seed: int) -> None:
+    """GIVEN 3000 particles (pNav's maximum) spread uniformly over 2 m x 2 m and 3 rad of heading, off-centre
+    from the true pose (the first estimate is ~0.7 m and ~0.4 rad off), with the world's people walking
+    WHEN the robot drives its loop for 10 s THEN from 8 s on every estimate is within 0.1 m / 0.1 rad of the
+    truth and the particle confidence 1 / (Var(x) + Var(y)) has grown at least twentyfold."""
+    world = World(turtlebot3, waffle, seed=seed)
+    mcl = mcl_for(world, max_particles=3000, beams=60, seed=seed)
     x, y, yaw = world.true_pose
-    mcl.initialise_uniform((x - 0.3, y - 0.3, x + 0.9, y + 0.9), (yaw - 0.3, yaw + 0.9))
+    mcl.initialise_uniform((x - 0.5, y - 0.5, x + 1.5, y + 1.5), (yaw - 1.0, yaw + 2.0))
     initial = mcl.estimate()
-    assert pose_error(initial.pose, world.true_pose)[0] > 0.3
-    history = drive_with_mcl(world, mcl, 6.0)
-    position_error, yaw_error, confidence = history[-1]
-    assert position_error < 0.1
-    assert yaw_error < 0.1
-    assert confidence > 10 * initial.confidence
+    assert pose_error(initial.pose, world.true_pose)[0] > 0.5
+    history = drive_with_mcl(world, mcl, 10.0)
+    assert len(history) == 50
+    settled = history[40:]
+    assert max(position for position, _, _ in settled) < 0.1
+    assert max(yaw_error for _, yaw_error, _ in settled) < 0.1
+    assert history[-1][2] > 20 * initial.confidence
 
 
 def test_tracks_a_loop_within_a_decimetre_and_a_tenth_of_a_radian(waffle: Profile) -> None:
@@ -62,7 +65,7 @@ def test_tracks_a_loop_within_a_decimetre_and_a_tenth_of_a_radian(waffle: Profil
     result = run_loop(load_layout("turtlebot3"), waffle, seconds=62.0, seed=5, max_particles=500, beams=60)
     summary = result.summary
     assert summary["loops"] >= 1
-    assert summary["contact_s"] == 0.0
+    assert summary["wall_contact_s"] == 0.0
     localization = summary["localization"]
     assert localization["updates"] > 100
     assert localization["position_error_max_m"] < 0.1

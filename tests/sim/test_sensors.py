@@ -131,8 +131,8 @@ def test_models_from_the_shipped_profile() -> None:
     }
     assert isinstance(channels[0], Ina169) and channels[0].output_mv(1.0) == pytest.approx(1000.0)
     assert all(isinstance(channels[i], Acs712) for i in (1, 2, 3))
-    ratios = [channels[i].ratio for i in (4, 5, 6, 7) if isinstance(channels[i], VoltageDivider)]
-    assert ratios == [11.0, 4.0, 6.0, 2.0]
+    dividers = [channels[i] for i in (4, 5, 6, 7)]
+    assert [d.ratio if isinstance(d, VoltageDivider) else None for d in dividers] == [11.0, 4.0, 6.0, 2.0]
 
 
 def test_bad_channel_entries_are_refused() -> None:

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import math
 import os
 import subprocess
 import sys
@@ -22,24 +22,35 @@ RERUN = Path(sys.executable).parent / "rerun"
 def test_render_world_draws_walls_robot_scan_and_path(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """GIVEN the office world WHEN rendered after driving 5 s THEN the PNG has the reported size and holds
-    black wall pixels, the robot's blue, the scan's red and the path's blue line."""
+    """GIVEN the office world WHEN rendered after driving 5 s THEN the map part of the PNG (above the legend
+    strip) holds black wall pixels, the scan's red, the path's blue line and the people's orange, and the
+    robot's blue body sits where the same run (same seed) leaves the robot."""
     from PIL import Image
 
+    from pnav.profile import load_profile
+    from pnav_sim.render import ROBOT, STRIP_PX, bounds_m
+    from pnav_sim.world import load_layout
+    from pnav_sim.world.loop import run_loop
+
     out = tmp_path / "office.png"
-    assert (
-        main(
-            ["sim", "render", "--world", "office", "--out", str(out), "--seconds", "5", "--profile", "donkey"]
-        )
-        == 0
-    )
+    argv = ["sim", "render", "--world", "office", "--out", str(out), "--seconds", "5", "--profile", "donkey"]
+    assert main(argv) == 0
     assert "office" in capsys.readouterr().out
-    pixels = np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3)
-    colours = {tuple(p) for p in np.unique(pixels, axis=0)}
-    for colour in ((0, 0, 0), (70, 130, 255), (230, 20, 20), (30, 90, 220), (255, 150, 40)):
+    image = np.asarray(Image.open(out).convert("RGB"))
+    map_part = image[: image.shape[0] - STRIP_PX]
+    assert map_part.shape[1] == 1000
+    colours = {tuple(int(v) for v in p) for p in np.unique(map_part.reshape(-1, 3), axis=0)}
+    for colour in ((0, 0, 0), (230, 20, 20), (30, 90, 220), (255, 150, 40), ROBOT):
         assert colour in colours, colour
-    width, height = Image.open(out).size
-    assert max(width, height) == 1000
+    layout = load_layout("office")
+    result = run_loop(layout, load_profile("donkey"), seconds=5.0, seed=0)
+    assert result.world is not None
+    x, y, yaw = result.world.true_pose
+    x0, _, x1, y1 = bounds_m(layout)
+    px_per_m = 1000 / (x1 - x0)
+    behind_x, behind_y = x - 0.15 * math.cos(yaw), y - 0.15 * math.sin(yaw)  # off the heading line
+    column, row = round((behind_x - x0) * px_per_m), round((y1 - behind_y) * px_per_m)
+    assert tuple(int(v) for v in map_part[row, column]) == ROBOT
 
 
 def test_render_map_file(tmp_path: Path) -> None:
@@ -54,17 +65,16 @@ def test_render_map_file(tmp_path: Path) -> None:
 
 def test_run_prints_a_json_summary_with_localization_and_jetson(capsys: pytest.CaptureFixture[str]) -> None:
     """GIVEN the TurtleBot3 world WHEN run for 10 s with --json THEN the JSON holds the trajectory summary,
-    localization errors, and the virtual Jetson's rail powers when that package is present."""
+    localization errors, and the virtual Jetson's rail powers."""
     assert main(["sim", "run", "--world", "turtlebot3", "--seconds", "10", "--json", "--seed", "3"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["world"] == "turtlebot3" and summary["seconds"] == 10
     assert summary["steps"] == 1000
     assert 0.5 < summary["distance_m"] < 3.0
     assert summary["localization"]["position_error_max_m"] < 0.1
-    if importlib.util.find_spec("pnav_sim.jetson.model") is not None:
-        jetson = summary["jetson"]
-        assert set(jetson["rails_w"]) >= {"GPU", "CPU", "SOC", "VDDRQ", "SYS5V"}
-        assert jetson["power_w"] == pytest.approx(sum(jetson["rails_w"].values()), abs=0.01)
+    jetson = summary["jetson"]
+    assert set(jetson["rails_w"]) >= {"GPU", "CPU", "SOC", "VDDRQ", "SYS5V"}
+    assert jetson["power_w"] == pytest.approx(sum(jetson["rails_w"].values()), abs=0.01)
 
 
 def test_run_writes_a_valid_rerun_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -86,6 +96,45 @@ def test_run_writes_a_valid_rerun_recording(tmp_path: Path, capsys: pytest.Captu
         check=False,
     )
     assert verify.returncode == 0, verify.stderr
+
+
+def test_recording_holds_the_run(tmp_path: Path) -> None:
+    """GIVEN a 3 s run of the TurtleBot3 world recorded to .rrd WHEN the file is read back with rerun's own
+    reader THEN it has the walls and waypoints once (static), and per scan the robot, path, scan, people,
+    particles and estimate; the recorded robot positions are the run's true trajectory (float32) and every
+    particle frame holds max_particles points."""
+    from rerun.chunk import RrdReader
+
+    from pnav.profile import load_profile
+    from pnav_sim.world import load_layout
+    from pnav_sim.world.loop import run_loop
+
+    out = tmp_path / "run.rrd"
+    result = run_loop(
+        load_layout("turtlebot3"), load_profile("turtlebot_waffle"), seconds=3.0, seed=2, record=out
+    )
+    rows: dict[str, int] = {}
+    static: set[str] = set()
+    robot_xy: list[list[float]] = []
+    particle_counts: list[int] = []
+    for chunk in RrdReader(out).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+        if chunk.is_static:
+            static.add(chunk.entity_path)
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/world/robot":
+            robot_xy += [origins[0] for origins in batch.column("Arrows2D:origins").to_pylist()]
+        if chunk.entity_path == "/localization/particles":
+            particle_counts += [len(points) for points in batch.column("Points2D:positions").to_pylist()]
+    frames = len(result.trajectory)
+    assert frames == 15
+    assert {"/world/walls", "/world/waypoints"} <= static
+    for entity in ("robot", "path", "scan", "people"):
+        assert rows[f"/world/{entity}"] == frames, entity
+    for entity in ("particles", "estimate", "position_error_m"):
+        assert rows[f"/localization/{entity}"] == frames, entity
+    np.testing.assert_allclose(robot_xy, [pose[:2] for pose in result.trajectory], atol=1e-5)
+    assert particle_counts == [500] * frames
 
 
 @pytest.mark.parametrize(
@@ -126,7 +175,8 @@ def test_an_unwritable_output_fails_before_the_run(
     command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """GIVEN an output path below a regular file (unwritable even for root) WHEN render or run is asked to
-    write there THEN it exits 2 at once with one line naming the flag and the path, and leaves no file."""
+    write there THEN it exits 2 at once (before the run) with one line naming the output and the path, and
+    leaves no file behind."""
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     if command == "render":
@@ -135,7 +185,7 @@ def test_an_unwritable_output_fails_before_the_run(
         argv = ["sim", "run", "--world", "office", "--seconds", "600", "--record", str(blocker / "x.rrd")]
     assert main(argv) == 2
     error = capsys.readouterr().err.strip()
-    flag = "--out" if command == "render" else "--record"
+    flag = "--out" if command == "render" else "recording"
     assert (
         error
         == f"pnav sim: error: {flag} {blocker}/x.{'png' if command == 'render' else 'rrd'} cannot be "
@@ -150,7 +200,7 @@ def test_help_lists_the_worlds(capsys: pytest.CaptureFixture[str]) -> None:
     from pnav.commands.sim import WORLDS
     from pnav_sim.world.layouts import BUILTIN
 
-    assert WORLDS == tuple(BUILTIN)
+    assert tuple(BUILTIN) == WORLDS
     for action in ("run", "render"):
         with pytest.raises(SystemExit) as leave:
             main(["sim", action, "--help"])

@@ -81,6 +81,24 @@ def test_nobody_stands_still_around_a_parked_robot(
         assert spread_m.min() >= 0.1, (start * 0.2, spread_m)
 
 
+def test_bumping_a_person_is_told_apart_from_hitting_a_wall(waffle: Profile) -> None:
+    """GIVEN a person strolling at 0.1 m/s ahead of the TurtleBot in an empty hall WHEN the robot drives
+    straight at full speed for 15 s (no scan, no controller: nothing stops it) THEN it catches up and the
+    contact counts as a person contact, with no wall contact."""
+    from pnav_sim.world.layouts import Layout, PersonSpec, box_walls, from_rects
+
+    hall = from_rects("hall", box_walls(0.0, 0.0, 30.0, 30.0), start_pose=(2.0, 15.0, 0.0))
+    stroller = PersonSpec(start=(4.0, 15.0), speed_m_s=0.1, route=((4.0, 15.0), (25.0, 15.0)))
+    layout = Layout(hall.name, hall.grid, hall.segments, hall.start_pose, (), (stroller,), None, hall.rects)
+    world = World(layout, waffle, people=1)
+    top_speed = [world.kinematics.max_wheel_rad_s] * 2
+    for _ in range(150):
+        world.set_wheel_speeds(top_speed)
+        world.step(10)
+    assert world.person_contact_steps > 0
+    assert world.wall_contact_steps == 0
+
+
 def test_controller_completes_loops_in_every_world(waffle: Profile, donkey: Profile) -> None:
     """GIVEN each built-in world without people, steering by the ground truth WHEN driven long enough for a
     loop THEN at least one loop is completed without touching a wall."""
@@ -91,7 +109,7 @@ def test_controller_completes_loops_in_every_world(waffle: Profile, donkey: Prof
     ):
         summary = run_loop(load_layout(name), profile, seconds=seconds, people=0, localize=False).summary
         assert summary["loops"] >= 1, (name, summary)
-        assert summary["contact_s"] == 0.0, (name, summary)
+        assert summary["wall_contact_s"] == 0.0, (name, summary)
         assert "localization" not in summary
 
 
@@ -109,13 +127,16 @@ def test_run_loop_refuses_bad_arguments(waffle: Profile) -> None:
 
 def test_virtual_jetson_runs_the_same_localization_load(waffle: Profile) -> None:
     """GIVEN the virtual Jetson stepped with the run WHEN MCL uses 3000 instead of 500 particles THEN its
-    AMCL latency and CPU power rise, and the average rails add up to the reported power."""
-    pytest.importorskip("pnav_sim.jetson", reason="the virtual Jetson is built in parallel")
+    AMCL latency and CPU power rise; without localization there is no AMCL load (no latency, less CPU
+    power than with 500 particles); and the average rails add up to the reported power."""
     layout = load_layout("turtlebot3")
     light = run_loop(layout, waffle, seconds=4.0, max_particles=500).summary["jetson"]
     heavy = run_loop(layout, waffle, seconds=4.0, max_particles=3000).summary["jetson"]
     assert heavy["amcl_latency_mean_ms"] > 2 * light["amcl_latency_mean_ms"]
     assert heavy["rails_w"]["CPU"] > light["rails_w"]["CPU"]
+    blind = run_loop(layout, waffle, seconds=4.0, localize=False).summary["jetson"]
+    assert "amcl_latency_mean_ms" not in blind
+    assert blind["rails_w"]["CPU"] < light["rails_w"]["CPU"]
     for jetson in (light, heavy):
         assert jetson["power_w"] == pytest.approx(sum(jetson["rails_w"].values()), abs=0.01)
         assert jetson["energy_j"] == pytest.approx(jetson["power_w"] * 4.0, rel=0.01)

@@ -96,7 +96,7 @@ def test_a_map_without_a_start_pose_starts_the_robot_clear_of_walls(waffle: Prof
     world = World(layout, waffle, people=0)
     world.set_wheel_speeds([2.0, 2.0])
     world.step(40)
-    assert world.contact_steps == 0
+    assert world.wall_contact_steps == 0
 
 
 def test_unknown_world_names_the_choices() -> None:

@@ -2211,9 +2211,9 @@ inline PayloadStatus check_payload(uint8_t msg_id, const uint8_t* payload, size_
 // buffer of kMaxDecodedBytes, and at each 0x00 delimiter checks, in this order: COBS, length,
 // message id, CRC, protocol version, payload (length and ranges). kFrame means all passed; then
 // msg_id(), seq(), payload() and payload_length() describe the frame until the next push(). After
-// kBadPayload they describe the rejected frame too (its CRC was good), so a board can NAK it with
-// the request id. Sequence gaps are counted here, per direction (the direction is the message's),
-// for frames that passed every check.
+// kBadPayload and kBadVersion they describe the rejected frame too (its CRC was good), so a board
+// can NAK it with the request id, and version() is the version the peer speaks. Sequence gaps are
+// counted here, per direction (the direction is the message's), for frames that passed every check.
 class FrameDecoder {
  public:
   enum class Event : uint8_t {

@@ -4,6 +4,7 @@ Prints the adapter's path on the first line of stdout, then reads commands from 
   fault NODE CODE   fault a drive with a CiA 402 error code (e.g. fault 2 0x2310)
   mute NODE         the drive falls silent (a lost node: no heartbeat, no PDOs)
   unmute NODE       it speaks again
+  restart NODE      power-cycle a drive (it forgets its settings and boots again)
   status            print one JSON line with every drive's state, velocity and current
   quit              stop
 Stops on quit, SIGINT or SIGTERM; at end of stdin it keeps running until a signal.
@@ -22,6 +23,8 @@ from types import FrameType
 from typing import Any
 
 from pnav.errors import PnavError
+
+COMMANDS = "fault NODE CODE, mute NODE, unmute NODE, restart NODE, status, quit"
 
 
 def register(subparsers: Any) -> None:
@@ -76,7 +79,13 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     try:
         if args.eds:
-            rig.bank.export_eds(args.eds)
+            try:
+                rig.bank.export_eds(args.eds)
+            except OSError as error:
+                raise PnavError(
+                    f"--eds {args.eds}: cannot write the EDS files ({error.strerror})",
+                    "give a writable folder",
+                ) from None
         rig.start_realtime(args.tick_ms / 1000.0)
         print(rig.adapter.path if rig.adapter else "", flush=True)
         reader = threading.Thread(target=_read_commands, args=(rig, stop), daemon=True)
@@ -96,7 +105,7 @@ def _read_commands(rig: Any, stop: threading.Event) -> None:
         try:
             reply = _command(rig, words)
         except (ValueError, KeyError, IndexError):
-            reply = f"error: cannot run {line.strip()!r}; use fault NODE CODE, mute NODE, unmute NODE, status"
+            reply = f"error: cannot run {line.strip()!r}; use {COMMANDS}"
         if reply == "quit":
             stop.set()
             return
@@ -115,6 +124,8 @@ def _command(rig: Any, words: list[str]) -> str:
         drive.inject_fault(int(words[2], 0))
     elif verb in ("mute", "unmute"):
         drive.muted = verb == "mute"
+    elif verb == "restart":
+        drive.power_cycle()
     else:
         raise ValueError(verb)
     return f"ok {verb} {drive.node_id}"

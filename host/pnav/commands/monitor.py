@@ -21,7 +21,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--once", action="store_true", help="print one snapshot and exit")
     parser.add_argument("--json", action="store_true", help="print JSON (with --once: one object)")
     parser.add_argument(
-        "--duration", type=float, default=1.0, metavar="S", help="seconds of telemetry before the snapshot"
+        "--duration", type=float, default=1.0, metavar="S", help="with --once: seconds of telemetry first"
     )
     parser.add_argument("--refresh-hz", type=float, default=2.0, help="table refresh rate (live mode)")
     parser.set_defaults(handler=run)
@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
         raise PnavError(f"--refresh-hz {args.refresh_hz} is not positive", "give a rate such as 2")
     board = open_board(args)
     try:
-        board.run_for(args.duration)
         if args.once:
+            board.run_for(args.duration)
             snapshot = board.snapshot()
             if args.json:
                 print(json.dumps(snapshot))
@@ -93,9 +93,17 @@ def run(args: argparse.Namespace) -> int:
                 board.run_for(1.0 / args.refresh_hz)
                 sys.stdout.write(json.dumps(board.snapshot()) + "\n")
                 sys.stdout.flush()
+        from rich.console import Console
         from rich.live import Live
 
-        with Live(_table(board.snapshot()), refresh_per_second=args.refresh_hz) as live:
+        console = Console()
+        if not console.is_terminal:
+            # A pipe or a log: one table per refresh instead of redrawing in place.
+            while True:
+                board.run_for(1.0 / args.refresh_hz)
+                console.print(_table(board.snapshot()))
+                sys.stdout.flush()
+        with Live(_table(board.snapshot()), refresh_per_second=args.refresh_hz, console=console) as live:
             while True:
                 board.run_for(1.0 / args.refresh_hz)
                 live.update(_table(board.snapshot()))

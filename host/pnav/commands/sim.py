@@ -51,29 +51,12 @@ def _check_particles(count: int) -> None:
         raise PnavError(f"--particles {count} is out of range", f"use {MIN_PARTICLES}..{MAX_PARTICLES}")
 
 
-def _check_writable(path: Path, flag: str) -> None:
-    """Fails before a run, not after it, when the output cannot be written (no trace left behind)."""
-    existed = path.exists()
-    folder = next(parent for parent in path.parents if parent.exists())
-    if not folder.is_dir():
-        raise PnavError(f"{flag} {path} cannot be written ({folder} is a file)", "give a path in a folder")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("ab"):
-            pass
-    except OSError as error:
-        raise PnavError(
-            f"{flag} {path} cannot be written ({error.strerror or error})", "give a path in a writable folder"
-        ) from error
-    if not existed:
-        path.unlink()
-
-
 def _render(args: argparse.Namespace) -> int:
     from pnav.profile import load_profile
     from pnav_sim.render import Scene, render_png
     from pnav_sim.world.layouts import from_map, load_layout
     from pnav_sim.world.loop import MAX_SECONDS, run_loop
+    from pnav_sim.world.recording import check_writable
     from pnav_sim.world.world import World
 
     if args.out.suffix.lower() != ".png":
@@ -87,7 +70,7 @@ def _render(args: argparse.Namespace) -> int:
             f"--seconds {args.seconds:g}: the map {args.map} has no waypoint loop to drive",
             "leave out --seconds, or use --world NAME",
         )
-    _check_writable(args.out, "--out")
+    check_writable(args.out, "--out")
     path: list[tuple[float, float]] = []
     particles = None
     if args.seconds > 0:
@@ -127,13 +110,9 @@ def _run(args: argparse.Namespace) -> int:
         _check_particles(args.particles)
     if args.record is not None and args.record.suffix != ".rrd":
         raise PnavError(f"--record {args.record} is not a .rrd file", "name the recording FILE.rrd")
-    layout = load_layout(args.world)
-    profile = load_profile(args.profile)
-    if args.record is not None:
-        _check_writable(args.record, "--record")
     result = run_loop(
-        layout,
-        profile,
+        load_layout(args.world),
+        load_profile(args.profile),
         seconds=args.seconds,
         seed=args.seed,
         people=args.people,
@@ -157,6 +136,6 @@ def _run(args: argparse.Namespace) -> int:
             f"{loc['yaw_error_mean_rad']:.3f} rad, max {loc['position_error_max_m']:.3f} m / "
             f"{loc['yaw_error_max_rad']:.3f} rad"
         )
-    if "jetson" in summary:
-        print(f"jetson: {summary['jetson']['power_w']:.2f} W")
+    print(f"contact: walls {summary['wall_contact_s']:g} s, people {summary['person_contact_s']:g} s")
+    print(f"jetson: {summary['jetson']['power_w']:.2f} W")
     return 0

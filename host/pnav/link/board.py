@@ -126,6 +126,11 @@ class Board:
             )
         return core.info
 
+    @property
+    def info(self) -> BoardInfo | None:
+        """The board's DEVICE_INFO, channel and relay tables from the last handshake."""
+        return self.core.info
+
     def refusal_error(self) -> HashMismatchError:
         refusal = self.core.refusal
         assert refusal is not None

@@ -99,8 +99,9 @@ class SerialTransport:
         if not data:
             return
         try:
+            # No flush(): tcdrain would block the loop until the USB transfer ends; write() has handed
+            # every byte to the kernel already.
             self._port.write(data)
-            self._port.flush()
         except (serial.SerialException, OSError) as error:
             raise LinkIOError(f"writing {self.path} failed: {error}") from error
         self.bytes_written += len(data)

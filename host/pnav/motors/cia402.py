@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -23,10 +24,19 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from pnav.clock import Clock
 from pnav.motors import od402
-from pnav.motors.interface import CanConfig, DriveReading, MotorBackend, MotorConfig, MotorError
+from pnav.motors.interface import (
+    CanConfig,
+    CommandRejectedError,
+    DriveReading,
+    MotorBackend,
+    MotorConfig,
+    MotorError,
+)
 
-STATE_STEP_TIMEOUT_S = 1.0
+# A drive answers a controlword in its next TPDO; allow what the heartbeat consumer allows, and at least 1 s.
+STATE_STEP_MIN_TIMEOUT_S = 1.0
 POLL_S = 0.005
+NMT_BOOT_UP = 0  # the state byte of a boot-up message (0x700 + node id)
 # How long the notifier blocks in one receive, and so how long a disconnect may wait for it.
 NOTIFIER_CYCLE_S = 0.1
 
@@ -44,6 +54,8 @@ class _DriveLink:
     last_heartbeat_s: float | None = None
     rated_current_ma: float = 0.0
     emergencies: list[int] = field(default_factory=list)
+    # A boot-up message after configuration: the drive lost power or was reset, and with it its settings.
+    restarted: bool = False
 
 
 class _LoggingNetwork(canopen.Network):  # type: ignore[misc]
@@ -164,6 +176,8 @@ class Cia402Backend(MotorBackend):
 
     def _configure(self, link: _DriveLink, motor: MotorConfig) -> None:
         node = link.node
+        with self._lock:
+            link.restarted = False
         node.nmt.state = "PRE-OPERATIONAL"
         try:
             node.sdo[od402.HEARTBEAT_TIME].raw = self.can.heartbeat_period_ms
@@ -219,9 +233,12 @@ class Cia402Backend(MotorBackend):
 
     # -- bus callbacks (notifier thread) ------------------------------------------------------------
 
-    def _on_heartbeat(self, link: _DriveLink, _nmt_state: int) -> None:
+    def _on_heartbeat(self, link: _DriveLink, nmt_state: int) -> None:
         with self._lock:
             link.last_heartbeat_s = self.clock.now_s()
+            if nmt_state == NMT_BOOT_UP:
+                link.restarted = True
+                link.statusword = None
 
     def _on_emcy(self, link: _DriveLink, emcy: Any) -> None:
         code = int(emcy.code)
@@ -267,7 +284,7 @@ class Cia402Backend(MotorBackend):
         return "UNKNOWN" if statusword is None else od402.state_from_statusword(statusword)
 
     def _await_state(self, link: _DriveLink, wanted: str) -> None:
-        deadline_s = self.clock.now_s() + STATE_STEP_TIMEOUT_S
+        deadline_s = self.clock.now_s() + self._state_step_timeout_s()
         while self._state(link) != wanted:
             if self.clock.now_s() > deadline_s:
                 raise MotorError(
@@ -278,13 +295,20 @@ class Cia402Backend(MotorBackend):
             self._send(link)
             self.clock.sleep_s(POLL_S)
 
+    def _state_step_timeout_s(self) -> float:
+        return max(STATE_STEP_MIN_TIMEOUT_S, 3.0 * self.can.heartbeat_timeout_ms / 1000.0)
+
     def _selected(self, node_ids: list[int] | None) -> list[_DriveLink]:
         return [self._links[node_id] for node_id in (node_ids or list(self._links))]
 
     def enable(self, node_ids: list[int] | None = None) -> None:
         links = self._selected(node_ids)
+        motors = {motor.node_id: motor for motor in self.motors}
         for link in links:
             link.target_units = 0
+            if link.restarted:
+                self._configure(link, motors[link.node_id])
+                link.node.nmt.state = "OPERATIONAL"
             if self._state(link) == "UNKNOWN":
                 link.controlword = od402.CW_DISABLE_VOLTAGE
                 self._await_any_statusword(link)
@@ -303,7 +327,7 @@ class Cia402Backend(MotorBackend):
                 self._await_state(link, state)
 
     def _await_any_statusword(self, link: _DriveLink) -> None:
-        deadline_s = self.clock.now_s() + STATE_STEP_TIMEOUT_S
+        deadline_s = self.clock.now_s() + self._state_step_timeout_s()
         while self._state(link) == "UNKNOWN":
             if self.clock.now_s() > deadline_s:
                 raise MotorError(
@@ -313,6 +337,17 @@ class Cia402Backend(MotorBackend):
             self.clock.sleep_s(POLL_S)
 
     def write_velocity(self, drive_rpm: dict[int, float]) -> None:
+        # The controller checks twists against the profile; this guards the wire for any other caller.
+        for node_id, rpm in drive_rpm.items():
+            if node_id not in self._links:
+                raise CommandRejectedError(
+                    f"no drive with node id {node_id}", f"use one of {sorted(self._links)}"
+                )
+            if not math.isfinite(rpm) or abs(rpm * od402.VELOCITY_UNITS_PER_RPM) > od402.INT32_MAX:
+                raise CommandRejectedError(
+                    f"set-point {rpm} rpm for drive node {node_id} is not a finite 32-bit velocity",
+                    "send finite set-points within the drive's range",
+                )
         for node_id, rpm in drive_rpm.items():
             link = self._links[node_id]
             link.target_units = round(rpm * od402.VELOCITY_UNITS_PER_RPM)
@@ -371,6 +406,7 @@ class Cia402Backend(MotorBackend):
                     error_code=link.error_code,
                     heartbeat_age_s=None if link.last_heartbeat_s is None else now_s - link.last_heartbeat_s,
                     emergencies=tuple(link.emergencies),
+                    restarted=link.restarted,
                 )
         return result
 

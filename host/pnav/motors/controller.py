@@ -5,9 +5,10 @@ Call `command(twist)` whenever the planner has a new velocity and `step()` at th
   (CommandRejectedError) and never sent; set-points ramp at max_motor_accel_rpm_per_s.
 - Watchdog: no command for command_timeout_ms -> the set-points ramp to zero, then the drives quick-stop.
   The next command re-enables them.
-- A drive whose heartbeat is older than heartbeat_timeout_ms, or that reports FAULT, stops the others (quick
-  stop) and is reported as a DriveFault with the drive's own error code; commands are refused until
-  `reset_faults()` succeeds.
+- A drive whose heartbeat is older than heartbeat_timeout_ms, that booted again (boot-up message: power
+  loss or reset, its settings are gone), or that reports FAULT, stops the others (quick stop) and is
+  reported as a DriveFault with the drive's own error code; commands are refused until `reset_faults()`
+  succeeds (it configures restarted drives again).
 - `shutdown()` disables every drive (no torque) and closes the bus.
 Odometry integrates the drives' velocity actual values over the injected clock's time.
 """
@@ -252,12 +253,17 @@ class MotorController:
                 continue
             reading = readings[motor.node_id]
             age_s = reading.heartbeat_age_s
+            reason = None
             if (age_s is None and now_s - self._watch.started_s > timeout_s) or (
                 age_s is not None and age_s > timeout_s
             ):
-                new_faults.append(DriveFault(motor.name, motor.node_id, "heartbeat lost", reading.error_code))
+                reason = "heartbeat lost"
+            elif reading.restarted:
+                reason = "drive restarted"
             elif reading.faulted:
-                new_faults.append(DriveFault(motor.name, motor.node_id, "drive fault", reading.error_code))
+                reason = "drive fault"
+            if reason is not None:
+                new_faults.append(DriveFault(motor.name, motor.node_id, reason, reading.error_code))
         if not new_faults:
             return
         for fault in new_faults:

@@ -119,6 +119,7 @@ class DriveReading:
     error_code: int
     heartbeat_age_s: float | None
     emergencies: tuple[int, ...] = field(default=())
+    restarted: bool = False  # booted again since it was configured (power loss, reset): settings are lost
 
     @property
     def faulted(self) -> bool:
@@ -134,7 +135,8 @@ class MotorBackend(abc.ABC):
 
     @abc.abstractmethod
     def enable(self, node_ids: list[int] | None = None) -> None:
-        """Bring drives to OPERATION ENABLED in velocity mode (resetting faults first); raise MotorError."""
+        """Bring drives to OPERATION ENABLED in velocity mode (configuring restarted drives again and
+        resetting faults first); raise MotorError."""
 
     @abc.abstractmethod
     def write_velocity(self, drive_rpm: dict[int, float]) -> None:

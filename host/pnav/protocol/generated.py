@@ -1739,11 +1739,13 @@ class FrameDecoder:
 
     Frames are split at 0x00; a frame longer than MAX_FRAME_BYTES is an overrun and is dropped up to the
     next delimiter (memory stays bounded whatever arrives). Sequence gaps are counted per direction for
-    frames that passed every check.
+    frames that passed every check. last_bad_version is the version byte of the last frame rejected as
+    bad_version (its CRC was good): the protocol version the peer speaks, for a clear mismatch report.
     """
 
     def __init__(self) -> None:
         self.counters = DecoderCounters()
+        self.last_bad_version: int | None = None
         self._pending = b""
         self._discarding = False
         self._last_seq: list[int | None] = [None, None]
@@ -1815,6 +1817,7 @@ class FrameDecoder:
                 counters.bytes_skipped += size
                 continue
             if b[0] != PROTOCOL_VERSION:
+                self.last_bad_version = b[0]
                 counters.bad_version += 1
                 counters.bytes_skipped += size
                 continue

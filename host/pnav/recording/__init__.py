@@ -45,6 +45,10 @@ class Recorder:
         for sink in self.sinks:
             sink.power(stamp_ns, sample, snapshot)
 
+    def relays(self, stamp_ns: int, relay_state: int) -> None:
+        for sink in self.sinks:
+            sink.relays(stamp_ns, relay_state)
+
     def fault(
         self,
         stamp_ns: int,

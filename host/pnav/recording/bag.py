@@ -39,11 +39,15 @@ LINK_FIELDS = (
     "bad_frames",
     "bytes_skipped",
     "sequence_gaps",
+    "telemetry_frames",
     "telemetry_lost",
     "reconnects",
     "board_resets",
+    "rehandshakes",
+    "handshakes",
     "command_retries",
     "command_failures",
+    "heartbeats_sent",
 )
 
 

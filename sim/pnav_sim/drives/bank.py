@@ -63,7 +63,11 @@ class DriveBank:
         self._wheel_order = list(self.model.kinematics.wheel_names)
         self._power_w = {motor.node_id: 0.0 for motor in self.motors}
         self._bus_current_ma = {motor.node_id: 0.0 for motor in self.motors}
-        self._last_s: float | None = None
+        # The drives are powered when the bank is made: they boot (boot-up message, PRE-OPERATIONAL) now,
+        # before any master can talk to them.
+        now_s = clock.now_s()
+        for drive in self.drives.values():
+            drive.step_comms(now_s)
 
     def step(self, dt_s: float) -> None:
         for drive in self.drives.values():

@@ -6,7 +6,8 @@ sent every event-timer period and a heartbeat every 0x1017 ms, both in simulated
 their own, so a lock-step run is deterministic). RPDO deadline monitoring (0x1400:5) faults the drive with
 EMCY 0x8250 when the host falls silent; an injected fault or an overcurrent (0x2310) goes through
 FAULT REACTION ACTIVE to FAULT and sends an EMCY with the code; a fault reset (controlword bit 7 rising)
-clears it. A muted drive is a lost node: it sends nothing and ignores its RPDOs.
+clears it. A muted drive is a lost node: it sends nothing and ignores its RPDOs. A power cycle loses the
+settings the master wrote and boots the drive again.
 """
 
 from __future__ import annotations
@@ -167,6 +168,20 @@ class VirtualDrive:
         elif word & 0x0F == 0x0F and state in (SW_READY_TO_SWITCH_ON, SW_SWITCHED_ON, SW_QUICK_STOP_ACTIVE):
             self.statusword = SW_OPERATION_ENABLED
             self._last_rpdo_s = self._now_s
+
+    def power_cycle(self) -> None:
+        """Lose power and come back: the dictionary returns to its defaults (nothing was stored), the motor
+        stops, and at the next step the drive boots again (boot-up message, PRE-OPERATIONAL)."""
+        with self._lock:
+            self.node.data_store.clear()
+            self.statusword = SW_NOT_READY
+            self.error_code = 0
+            self.velocity_rpm = self.accel_rpm_per_s = self.current_ma = 0.0
+            self._controlword = 0
+            self._booted = False
+            self._heartbeat_period_s = 0.0
+            self._last_rpdo_s = None
+            self._pdo_dirty = True
 
     def inject_fault(self, error_code: int) -> None:
         """Fault the drive as its own protection would, with this CiA 301/402 error code."""

@@ -53,8 +53,7 @@ class VirtualDriveRig:
         self._thread: threading.Thread | None = None
 
     def start_realtime(self, tick_s: float = 0.005) -> None:
-        """Step the drives in real time on a thread (the clock must be a real one); they boot at once."""
-        self.bank.step(0.0)
+        """Step the drives in real time on a thread (the clock must be a real one)."""
         self._thread = threading.Thread(
             target=self.bank.run_realtime, args=(self._stop, tick_s), name="drives", daemon=True
         )

@@ -37,6 +37,8 @@ GPU_AVAILABLE_HZ: tuple[int, ...] = (
     1338750000,
     1377000000,
 )
+CPU_LEVELS_MHZ: tuple[float, ...] = tuple(khz / 1000.0 for khz in CPU_AVAILABLE_KHZ)
+GPU_LEVELS_MHZ: tuple[float, ...] = tuple(hz / 1e6 for hz in GPU_AVAILABLE_HZ)
 # The 7 CPU and 6 GPU levels the paper profiles (a subset of the tables above).
 PROFILED_CPU_MHZ: tuple[float, ...] = (1190.4, 1420.8, 1651.2, 1881.6, 2035.2, 2188.8, 2265.6)
 PROFILED_GPU_MHZ: tuple[float, ...] = (420.75, 624.75, 828.75, 1032.75, 1198.5, 1377.0)
@@ -82,22 +84,22 @@ def gpu_voltage_v(gpu_mhz: float) -> float:
     return _interpolate(GPU_VOLTAGE_V, gpu_mhz)
 
 
+def _level_mhz(levels_mhz: Sequence[float], mhz: float, unit: str) -> float:
+    for level in levels_mhz:
+        if abs(level - mhz) <= LEVEL_MATCH_MHZ:
+            return level
+    listed = ", ".join(f"{level:g}" for level in levels_mhz)
+    raise ValueError(f"{unit} frequency {mhz:g} MHz is not an AGX Xavier level; use one of {listed}")
+
+
 def cpu_level_mhz(cpu_mhz: float) -> float:
     """The available CPU level a frequency names (within LEVEL_MATCH_MHZ: 1190 names 1190.4)."""
-    for khz in CPU_AVAILABLE_KHZ:
-        if abs(khz / 1000.0 - cpu_mhz) <= LEVEL_MATCH_MHZ:
-            return khz / 1000.0
-    levels = ", ".join(f"{khz / 1000.0:g}" for khz in CPU_AVAILABLE_KHZ)
-    raise ValueError(f"CPU frequency {cpu_mhz:g} MHz is not an AGX Xavier level; use one of {levels}")
+    return _level_mhz(CPU_LEVELS_MHZ, cpu_mhz, "CPU")
 
 
 def gpu_level_mhz(gpu_mhz: float) -> float:
     """The available GPU level a frequency names (within LEVEL_MATCH_MHZ: 420 names 420.75)."""
-    for hz in GPU_AVAILABLE_HZ:
-        if abs(hz / 1e6 - gpu_mhz) <= LEVEL_MATCH_MHZ:
-            return hz / 1e6
-    levels = ", ".join(f"{hz / 1e6:g}" for hz in GPU_AVAILABLE_HZ)
-    raise ValueError(f"GPU frequency {gpu_mhz:g} MHz is not an AGX Xavier level; use one of {levels}")
+    return _level_mhz(GPU_LEVELS_MHZ, gpu_mhz, "GPU")
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,8 @@ class MclConfig:
     def checked(self) -> MclConfig:
         if not MIN_PARTICLES <= self.max_particles <= MAX_PARTICLES:
             raise PnavError(
-                f"max_particles = {self.max_particles} is out of range", f"use {MIN_PARTICLES}..{MAX_PARTICLES}"
+                f"max_particles = {self.max_particles} is out of range",
+                f"use {MIN_PARTICLES}..{MAX_PARTICLES}",
             )
         if not 1 <= self.beams <= 4096:
             raise PnavError(f"beams = {self.beams} is out of range", "use 1..4096 beams")

@@ -4,7 +4,6 @@ the ground truth without localization). The summary is deterministic for a given
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -70,14 +69,14 @@ def run_loop(
     if localize:
         mcl = mcl_for(world, max_particles=max_particles, beams=beams, seed=seed)
         mcl.initialise_gaussian(start_pose, 0.2, 0.1)  # an operator's "2D pose estimate"
-    recorder = RunRecorder(record, layout) if record is not None else None
-    meter = jetson_meter(
+    meter = JetsonMeter(
         profile,
         seed=seed,
         particles=max_particles if localize else None,
-        beams=beams if localize else None,
+        beams=beams,
         scan_hz=world.lidar.rate_hz,
     )
+    recorder: RunRecorder | None = None
     scan_period_s = 1.0 / world.lidar.rate_hz
     next_scan_s = scan_period_s
     last_scan_s = 0.0
@@ -88,6 +87,7 @@ def run_loop(
     steer_pose = start_pose
     last_scan: Scan | None = None
     try:
+        recorder = RunRecorder(record, layout) if record is not None else None
         for _ in range(total_steps):
             world.set_wheel_speeds(controller.command(steer_pose, last_scan))
             world.step()
@@ -99,8 +99,7 @@ def run_loop(
             scan = world.scan()
             last_scan = scan
             result.scan_times_s.append(scan.timestamp_s)
-            if meter is not None:
-                meter.step(scan.timestamp_s - last_scan_s)
+            meter.step(scan.timestamp_s - last_scan_s)
             last_scan_s = scan.timestamp_s
             truth = world.true_pose
             result.trajectory.append(truth)
@@ -125,13 +124,11 @@ def run_loop(
             world, controller, start_pose, seconds, seed, position_errors, yaw_errors, mcl
         )
         result.summary["lidar"] = {"rate_hz": world.lidar.rate_hz, "scans": len(result.scan_times_s)}
-        if meter is not None:
-            result.summary["jetson"] = meter.summary()
+        result.summary["jetson"] = meter.summary()
     finally:
         if recorder is not None:
             recorder.close()
-        if meter is not None:
-            meter.close()
+        meter.close()
     if recorder is not None:
         result.summary["recording"] = {"path": str(recorder.path), "frames": recorder.frames}
     return result
@@ -165,7 +162,8 @@ def _summary(
         "loops": controller.loops,
         "final_pose": [round(value, 4) for value in truth],
         "odometry_drift": {"position_m": round(drift_m, 4), "yaw_rad": round(drift_rad, 4)},
-        "contact_s": round(world.contact_steps * world.step_s, 3),
+        "wall_contact_s": round(world.wall_contact_steps * world.step_s, 3),
+        "person_contact_s": round(world.person_contact_steps * world.step_s, 3),
     }
     if mcl is not None and position_errors:
         summary["localization"] = {
@@ -183,20 +181,19 @@ def _summary(
 
 class JetsonMeter:
     """The virtual Jetson stepped in lock-step with the world under the navigation + detection load, with
-    this run's AMCL settings; its default governors choose the clocks. Absent without pnav_sim.jetson."""
+    this run's AMCL settings; its default governors choose the clocks."""
 
-    def __init__(
-        self, profile: Profile, *, seed: int, particles: int | None, beams: int | None, scan_hz: float
-    ):
+    def __init__(self, profile: Profile, *, seed: int, particles: int | None, beams: int, scan_hz: float):
+        """particles None: no localization runs (the robot steers by the ground truth), so no AMCL load."""
         from pnav_sim.jetson import VirtualJetson
 
         self.jetson = VirtualJetson(profile.section("jetson", required=False), seed=seed)
-        changes: dict[str, Any] = {"amcl_rate_hz": scan_hz}
-        if particles is not None:
-            changes["amcl_particles"] = particles
-        if beams is not None:
-            changes["amcl_beams"] = beams
-        self.tasks = replace(self.jetson.tasks, **changes)
+        if particles is None:
+            self.tasks = replace(self.jetson.tasks, amcl_rate_hz=0.0)
+        else:
+            self.tasks = replace(
+                self.jetson.tasks, amcl_rate_hz=scan_hz, amcl_particles=particles, amcl_beams=beams
+            )
         self.amcl_latency_ms: list[float] = []
 
     def step(self, dt_s: float) -> None:
@@ -207,22 +204,16 @@ class JetsonMeter:
         rails_mw = self.jetson.average_rail_power_mw()
         power_w = sum(rails_mw.values()) / 1000.0
         latencies = self.amcl_latency_ms or [self.jetson.mean_task_latency_ms("amcl")]
-        return {
+        summary: dict[str, Any] = {
             "cpu_mhz": self.jetson.cpu_mhz,
             "gpu_mhz": self.jetson.gpu_mhz,
             "rails_w": {name: round(mw / 1000.0, 3) for name, mw in rails_mw.items()},
             "power_w": round(power_w, 3),
             "energy_j": round(power_w * self.jetson.time_s, 2),
-            "amcl_latency_mean_ms": round(sum(latencies) / len(latencies), 3),
         }
+        if self.tasks.amcl_rate_hz > 0.0:
+            summary["amcl_latency_mean_ms"] = round(sum(latencies) / len(latencies), 3)
+        return summary
 
     def close(self) -> None:
         self.jetson.close()
-
-
-def jetson_meter(
-    profile: Profile, *, seed: int, particles: int | None, beams: int | None, scan_hz: float
-) -> JetsonMeter | None:
-    if importlib.util.find_spec("pnav_sim.jetson") is None:
-        return None
-    return JetsonMeter(profile, seed=seed, particles=particles, beams=beams, scan_hz=scan_hz)

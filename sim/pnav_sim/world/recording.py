@@ -9,9 +9,29 @@ from pathlib import Path
 
 import numpy as np
 
+from pnav.errors import PnavError
 from pnav_sim.world.layouts import Layout, Pose
 from pnav_sim.world.lidar import Scan
 from pnav_sim.world.mapfile import FloatArray
+
+
+def check_writable(path: Path, label: str) -> None:
+    """Refuses an output that cannot be written, before the work that makes it (and leaves no file)."""
+    existed = path.exists()
+    folder = next(parent for parent in path.parents if parent.exists())
+    if not folder.is_dir():
+        raise PnavError(f"{label} {path} cannot be written ({folder} is a file)", "give a path in a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("ab"):
+            pass
+    except OSError as error:
+        raise PnavError(
+            f"{label} {path} cannot be written ({error.strerror or error})",
+            "give a path in a writable folder",
+        ) from error
+    if not existed:
+        path.unlink()
 
 
 class RunRecorder:
@@ -20,7 +40,7 @@ class RunRecorder:
 
         self._rr = rr
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        check_writable(self.path, "recording")
         self.stream = rr.RecordingStream(application_id, recording_id=f"{layout.name}-run")
         self.stream.save(self.path)
         walls = [[(float(a), float(b)), (float(c), float(d))] for a, b, c, d in layout.segments]

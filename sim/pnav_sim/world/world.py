@@ -2,6 +2,10 @@
 owned by the simulation, the LiDAR, the camera and wheel odometry. Everything random draws from one seeded
 generator per concern, so the same seed gives the same trajectory.
 
+People are dynamic Box2D circles (70 kg) the LiDAR sees: each walks a closed route or a seeded random
+walk, rounds the robot when it is close ahead, and moves on to its next target when one stays out of
+reach for PERSON_STUCK_S. They collide with the walls and the robot, not with each other.
+
 Safe state: wheel speeds are held for command_timeout_s of simulated time; a robot whose commands stop
 (a crashed agent, a lost CAN link) stops instead of driving on.
 """
@@ -40,6 +44,7 @@ GIVE_WAY_GAP_M = 0.6
 # People pass through each other (one negative Box2D group): two walkers meeting head-on in a narrow lane
 # would otherwise block each other for good. They still collide with the walls and the robot.
 PEOPLE_GROUP = -1
+WALLS, PERSON = "walls", "person"  # Box2D userData: pybox2d hands out a new wrapper per access
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -68,6 +73,8 @@ class Odometry:
 
 
 class _Person:
+    """One walker: its Box2D body and where it is heading."""
+
     def __init__(self, spec: PersonSpec, body: Any, rng: np.random.Generator, layout: Layout) -> None:
         self.spec = spec
         self.body = body
@@ -191,7 +198,7 @@ class World:
         people_rng = np.random.default_rng(streams[2])
 
         self.b2world = Box2D.b2World(gravity=(0.0, 0.0), doSleep=False)
-        walls = self.b2world.CreateStaticBody()
+        walls = self.b2world.CreateStaticBody(userData=WALLS)
         for x0, y0, x1, y1 in layout.segments:
             walls.CreateEdgeFixture(vertices=[(float(x0), float(y0)), (float(x1), float(y1))], friction=0.3)
         x, y, yaw = start_pose if start_pose is not None else layout.start_pose
@@ -209,7 +216,9 @@ class World:
             specs.append(self._random_walker(layout, people_rng))
         self._people: list[_Person] = []
         for person_spec in specs[:count]:
-            body = self.b2world.CreateDynamicBody(position=person_spec.start, fixedRotation=True)
+            body = self.b2world.CreateDynamicBody(
+                position=person_spec.start, fixedRotation=True, userData=PERSON
+            )
             body.CreateCircleFixture(
                 radius=person_spec.radius_m,
                 density=PERSON_MASS_KG / (math.pi * person_spec.radius_m**2),
@@ -221,7 +230,8 @@ class World:
         self._wheel_rad_s = [0.0] * self.kinematics.wheel_count
         self._command_time_s = -math.inf
         self.odometry = Odometry()
-        self.contact_steps = 0
+        self.wall_contact_steps = 0  # steps in which the robot touched a wall (or a pillar, a rack)
+        self.person_contact_steps = 0  # ... and in which it touched a person
         self.true_distance_m = 0.0
 
     @staticmethod
@@ -284,8 +294,9 @@ class World:
         self.b2world.Step(dt, 8, 3)
         after = self.robot.position
         self.true_distance_m += math.hypot(after[0] - before[0], after[1] - before[1])
-        if any(edge.contact.touching for edge in self.robot.contacts):
-            self.contact_steps += 1
+        touching = {edge.other.userData for edge in self.robot.contacts if edge.contact.touching}
+        self.wall_contact_steps += WALLS in touching
+        self.person_contact_steps += PERSON in touching
         self.odometry.integrate(wheel_twist, dt)
         self.steps += 1
         self.clock.advance_s(dt)

@@ -13,9 +13,13 @@ bool reached(uint32_t now_us, uint32_t deadline_us) {
   return static_cast<int32_t>(now_us - deadline_us) >= 0;
 }
 
-uint16_t saturate_u16(uint32_t value) { return value > 0xFFFFu ? 0xFFFFu : static_cast<uint16_t>(value); }
+uint16_t saturate_u16(uint32_t value) {
+  return value > 0xFFFFu ? 0xFFFFu : static_cast<uint16_t>(value);
+}
 
-uint16_t read_u16(const uint8_t* bytes) { return static_cast<uint16_t>(bytes[0] | (bytes[1] << 8)); }
+uint16_t read_u16(const uint8_t* bytes) {
+  return static_cast<uint16_t>(bytes[0] | (bytes[1] << 8));
+}
 
 void copy_name(char* out13, const char* name, size_t length) {
   size_t i = 0;
@@ -80,14 +84,14 @@ PayloadStatus command_payload_status(uint8_t command_id, const uint8_t* payload,
 bool is_command(uint8_t msg_id) {
   uint8_t crc_extra = 0;
   Direction direction = Direction::kBoardToHost;
-  return detail::message_info(msg_id, &crc_extra, &direction) && direction == Direction::kHostToBoard &&
-         msg_id != static_cast<uint8_t>(MsgId::kHeartbeat);
+  return detail::message_info(msg_id, &crc_extra, &direction) &&
+         direction == Direction::kHostToBoard && msg_id != static_cast<uint8_t>(MsgId::kHeartbeat);
 }
 
 }  // namespace
 
-Board::Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& eeprom, System& system,
-             SampleRing& samples, const FirmwareIdentity& identity)
+Board::Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& eeprom,
+             System& system, SampleRing& samples, const FirmwareIdentity& identity)
     : clock_(clock),
       outputs_(relays),
       link_(link),
@@ -141,16 +145,20 @@ void Board::begin(uint8_t reset_cause_bits) {
   if ((reset_cause_bits & bits(ResetCause::kWatchdog)) && !software) {
     fault_flags_ |= bits(FaultFlags::kWatchdogReset);
   }
-  if (reset_cause_bits & bits(ResetCause::kBrownOut)) fault_flags_ |= bits(FaultFlags::kBrownOutReset);
+  if (reset_cause_bits & bits(ResetCause::kBrownOut))
+    fault_flags_ |= bits(FaultFlags::kBrownOutReset);
 
   now_us_ = last_poll_us_ = clock_.now_us();
   next_status_us_ = now_us_ + kStatusPeriodUs;
   next_telemetry_us_ = now_us_ + telemetry_period_us_;
 
   send_device_info(0);
-  if (fault_flags_ & bits(FaultFlags::kEepromInvalid)) send_fault(FaultKind::kEepromInvalid, kNoChannel, 0);
-  if (fault_flags_ & bits(FaultFlags::kWatchdogReset)) send_fault(FaultKind::kWatchdogReset, kNoChannel, 0);
-  if (fault_flags_ & bits(FaultFlags::kBrownOutReset)) send_fault(FaultKind::kBrownOutReset, kNoChannel, 0);
+  if (fault_flags_ & bits(FaultFlags::kEepromInvalid))
+    send_fault(FaultKind::kEepromInvalid, kNoChannel, 0);
+  if (fault_flags_ & bits(FaultFlags::kWatchdogReset))
+    send_fault(FaultKind::kWatchdogReset, kNoChannel, 0);
+  if (fault_flags_ & bits(FaultFlags::kBrownOutReset))
+    send_fault(FaultKind::kBrownOutReset, kNoChannel, 0);
 }
 
 void Board::apply_config() {
@@ -167,7 +175,9 @@ void Board::apply_config() {
   host_.set_timeout_ms(config_.heartbeat_timeout_ms);
 }
 
-void Board::apply_relays() { outputs_.write_levels(relays_.levels()); }
+void Board::apply_relays() {
+  outputs_.write_levels(relays_.levels());
+}
 
 LinkState Board::link_state() const {
   switch (host_.state()) {
@@ -227,7 +237,8 @@ bool Board::poll() {
 
   send_pending();
 
-  if (telemetry_period_us_ != 0 && link_state() != LinkState::kWaiting && reached(now_us_, next_telemetry_us_)) {
+  if (telemetry_period_us_ != 0 && link_state() != LinkState::kWaiting &&
+      reached(now_us_, next_telemetry_us_)) {
     send_telemetry();
     // A late iteration catches up on the next ones; only a long stall (a handshake burst) resyncs.
     next_telemetry_us_ += telemetry_period_us_;
@@ -293,7 +304,8 @@ void Board::finish_calibration() {
   busy_command_id_ = 0;
   unsaved_changes_ = true;
   answer(busy_request_id_, static_cast<uint8_t>(MsgId::kCalibrateZero), ResultCode::kOk, kNoField);
-  remember(busy_request_id_, static_cast<uint8_t>(MsgId::kCalibrateZero), ResultCode::kOk, kNoField);
+  remember(busy_request_id_, static_cast<uint8_t>(MsgId::kCalibrateZero), ResultCode::kOk,
+           kNoField);
 }
 
 void Board::handle_frame() {
@@ -317,11 +329,13 @@ void Board::handle_rejected(FrameDecoder::Event event) {
     answer(request_id, id, ResultCode::kVersionMismatch, 1);
     return;
   }
-  if (event != FrameDecoder::Event::kBadPayload || !is_command(id)) return;  // counted by the decoder
+  if (event != FrameDecoder::Event::kBadPayload || !is_command(id))
+    return;                      // counted by the decoder
   host_.on_host_frame(now_us_);  // the CRC passed: the host is alive even if it sent a bad value
   uint8_t field = kNoField;
   PayloadStatus status = command_payload_status(id, decoder_.payload(), length, &field);
-  ResultCode result = status == PayloadStatus::kOutOfRange ? ResultCode::kOutOfRange : ResultCode::kBadLength;
+  ResultCode result =
+      status == PayloadStatus::kOutOfRange ? ResultCode::kOutOfRange : ResultCode::kBadLength;
   answer(length >= 2 ? request_id : 0, id, result, field);
 }
 
@@ -329,7 +343,8 @@ void Board::execute(uint8_t command_id, uint16_t request_id) {
   bool read_only = command_id == static_cast<uint8_t>(MsgId::kHello) ||
                    command_id == static_cast<uint8_t>(MsgId::kGetConfig);
   if (busy_command_id_ != 0 || pending_ != Pending::kNone) {
-    if (busy_command_id_ == command_id && busy_request_id_ == request_id) return;  // answered when done
+    if (busy_command_id_ == command_id && busy_request_id_ == request_id)
+      return;  // answered when done
     if (pending_ != Pending::kNone && pending_request_id_ == request_id) return;
     answer(request_id, command_id, ResultCode::kBusy, kNoField);
     return;
@@ -337,7 +352,8 @@ void Board::execute(uint8_t command_id, uint16_t request_id) {
   if (!read_only) {
     const Answer* previous = remembered(request_id, command_id);
     if (previous != 0) {
-      answer(request_id, command_id, static_cast<ResultCode>(previous->result), previous->field_index);
+      answer(request_id, command_id, static_cast<ResultCode>(previous->result),
+             previous->field_index);
       return;
     }
   }
@@ -428,7 +444,8 @@ ResultCode Board::on_hello(const Hello& hello, uint8_t* field) {
     return ResultCode::kHashMismatch;
   }
   host_.on_handshake(now_us_);
-  fault_flags_ &= static_cast<uint16_t>(~bits(FaultFlags::kHeartbeatLost));  // the flag means "failsafe on"
+  fault_flags_ &=
+      static_cast<uint16_t>(~bits(FaultFlags::kHeartbeatLost));  // the flag means "failsafe on"
   decoder_.reset_sequence();
   next_telemetry_us_ = now_us_ + telemetry_period_us_;
   pending_ = Pending::kHello;
@@ -534,7 +551,8 @@ ResultCode Board::on_clear_faults(const ClearFaults& command) {
   return ResultCode::kOk;
 }
 
-void Board::answer(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index) {
+void Board::answer(uint16_t request_id, uint8_t command_id, ResultCode result,
+                   uint8_t field_index) {
   if (result == ResultCode::kOk) {
     Ack ack = {request_id, command_id};
     send(ack, false);
@@ -552,7 +570,8 @@ const Board::Answer* Board::remembered(uint16_t request_id, uint8_t command_id) 
   return 0;
 }
 
-void Board::remember(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index) {
+void Board::remember(uint16_t request_id, uint8_t command_id, ResultCode result,
+                     uint8_t field_index) {
   Answer& slot = answers_[next_answer_];
   slot.request_id = request_id;
   slot.command_id = command_id;
@@ -675,7 +694,8 @@ void Board::send_status() {
   s.rx_frames_ok = rx.frames_ok;
   s.rx_crc_errors = saturate_u16(rx.crc_errors);
   s.rx_overruns = saturate_u16(rx.overruns + counters_.rx_ring_overruns);
-  s.rx_bad_frames = saturate_u16(rx.cobs_errors + rx.short_frames + rx.unknown_ids + rx.bad_version + rx.bad_payload);
+  s.rx_bad_frames = saturate_u16(rx.cobs_errors + rx.short_frames + rx.unknown_ids +
+                                 rx.bad_version + rx.bad_payload);
   s.tx_dropped = counters_.tx_dropped;
   s.adc_overruns = saturate_u16(counters_.adc_overruns);
   s.loop_time_max_us = counters_.loop_time_max_us;

@@ -1,5 +1,6 @@
-// The PDMS board: sampling, conversion, relays, trips, failsafe, EEPROM and the wire protocol, driven
-// by one poll() per main-loop iteration. Owns no hardware: everything comes in through pdms_hal.h.
+// The PDMS board: sampling, conversion, relays, trips, failsafe, EEPROM and the wire protocol,
+// driven by one poll() per main-loop iteration. Owns no hardware: everything comes in through
+// pdms_hal.h.
 #pragma once
 
 #include <stdint.h>
@@ -23,8 +24,8 @@ struct FirmwareIdentity {
 
 // What the STATUS message reports, kept since boot (the decoder keeps its own counters).
 struct BoardCounters {
-  uint32_t tx_dropped;        // TELEMETRY frames not sent because the transmit queue was full
-  uint32_t replies_dropped;   // ACK/NAK/info frames that did not fit (the host retries)
+  uint32_t tx_dropped;       // TELEMETRY frames not sent because the transmit queue was full
+  uint32_t replies_dropped;  // ACK/NAK/info frames that did not fit (the host retries)
   uint32_t telemetry_sent;
   uint32_t rx_ring_overruns;  // bytes the UART lost before the decoder saw them
   uint32_t adc_overruns;
@@ -34,7 +35,8 @@ struct BoardCounters {
 class Board {
  public:
   static const uint16_t kRxBytesPerPoll = 64;  // bounds one iteration; the UART ring holds the rest
-  static const uint16_t kTelemetryReserveBytes = 64;  // queue space kept free for replies and faults
+  static const uint16_t kTelemetryReserveBytes =
+      64;  // queue space kept free for replies and faults
   static const uint8_t kRememberedRequests = 4;
   static const uint8_t kTelemetryCatchUpPeriods = 8;
 
@@ -43,7 +45,8 @@ class Board {
 
   // Loads the configuration, sets the relays to their boot states, announces the board.
   void begin(uint8_t reset_cause_bits);
-  // One main-loop iteration. Returns true when the loop is healthy (the glue then kicks the watchdog).
+  // One main-loop iteration. Returns true when the loop is healthy (the glue then kicks the
+  // watchdog).
   bool poll();
 
   LinkState link_state() const;

@@ -12,7 +12,8 @@ void set_name(char* out, size_t capacity, const char* name) {
   memcpy(out, name, length < capacity ? length : capacity);
 }
 
-void set_channel(BoardConfig* config, uint8_t index, SensorType type, const char* rail, uint32_t gain_ppm) {
+void set_channel(BoardConfig* config, uint8_t index, SensorType type, const char* rail,
+                 uint32_t gain_ppm) {
   ChannelSetup& channel = config->channels[index];
   channel.sensor = type;
   channel.calibration.zero_q4 = nominal_zero_q4(type);
@@ -23,7 +24,8 @@ void set_channel(BoardConfig* config, uint8_t index, SensorType type, const char
   set_name(channel.rail, sizeof(channel.rail), rail);
 }
 
-void set_relay(BoardConfig* config, uint8_t index, const char* name, bool active_low, bool boot_on, bool safe_on) {
+void set_relay(BoardConfig* config, uint8_t index, const char* name, bool active_low, bool boot_on,
+               bool safe_on) {
   NamedRelay& relay = config->relays[index];
   relay.setup.active_low = active_low;
   relay.setup.boot_on = boot_on;
@@ -43,7 +45,8 @@ void default_config(BoardConfig* config) {
   set_channel(config, 5, SensorType::kDivider, "input_12v", 4 * kGainUnityPpm);
   set_channel(config, 6, SensorType::kDivider, "compute_19v5", 6 * kGainUnityPpm);
   set_channel(config, 7, SensorType::kDivider, "hub_5v", 2 * kGainUnityPpm);
-  // The INA169 on the motor rail reads up to 5 A (5 V at 1 V/A): cut the motors at 4.5 A held 100 ms.
+  // The INA169 on the motor rail reads up to 5 A (5 V at 1 V/A): cut the motors at 4.5 A held 100
+  // ms.
   config->channels[0].limit.threshold_ma = 4500;
   config->channels[0].limit.trip_relay_mask = 0x01;
 
@@ -78,7 +81,8 @@ bool config_valid(const BoardConfig& config) {
     if (!limit_valid(channel.limit)) return false;
   }
   if (config.stream.rate_hz > kMaxStreamRateHz) return false;
-  if (config.stream.averaging_samples < 1 || config.stream.averaging_samples > kMaxAveragingSamples) {
+  if (config.stream.averaging_samples < 1 ||
+      config.stream.averaging_samples > kMaxAveragingSamples) {
     return false;
   }
   return config.heartbeat_timeout_ms >= kMinHeartbeatTimeoutMs &&
@@ -101,9 +105,11 @@ LoadResult ConfigStore::load(BoardConfig* config) {
   } else if (magic != kMagic || header[2] != kLayoutVersion || length != sizeof(BoardConfig)) {
     result = LoadResult::kBadVersion;
   } else {
-    store_.read(kAddress + kImageHeaderBytes, reinterpret_cast<uint8_t*>(config), sizeof(BoardConfig));
+    store_.read(kAddress + kImageHeaderBytes, reinterpret_cast<uint8_t*>(config),
+                sizeof(BoardConfig));
     uint8_t stored_crc[2];
-    store_.read(static_cast<uint16_t>(kAddress + kImageHeaderBytes + sizeof(BoardConfig)), stored_crc, 2);
+    store_.read(static_cast<uint16_t>(kAddress + kImageHeaderBytes + sizeof(BoardConfig)),
+                stored_crc, 2);
     uint16_t crc = crc16_ccitt(header, sizeof(header));
     crc = crc16_ccitt(reinterpret_cast<const uint8_t*>(config), sizeof(BoardConfig), crc);
     if (crc != static_cast<uint16_t>(stored_crc[0] | (stored_crc[1] << 8))) {

@@ -1,5 +1,6 @@
-// The board's settings: channel table, calibration, limits, relays, failsafe and stream. Kept in the
-// EEPROM behind a magic, a layout version, a length and a CRC; anything else falls back to the defaults.
+// The board's settings: channel table, calibration, limits, relays, failsafe and stream. Kept in
+// the EEPROM behind a magic, a layout version, a length and a CRC; anything else falls back to the
+// defaults.
 #pragma once
 
 #include <stddef.h>
@@ -76,7 +77,8 @@ class ConfigStore {
   static const uint16_t kMagic = 0x5044;  // "PD"
   static const uint8_t kLayoutVersion = 1;
 
-  explicit ConfigStore(NvStore& store) : store_(store), state_(SaveState::kIdle), next_(0), crc_(0) {}
+  explicit ConfigStore(NvStore& store)
+      : store_(store), state_(SaveState::kIdle), next_(0), crc_(0) {}
   // Always leaves a usable configuration in *config.
   LoadResult load(BoardConfig* config);
   void begin_save(const BoardConfig& config);
@@ -90,7 +92,8 @@ class ConfigStore {
 
  private:
   static const uint8_t kImageHeaderBytes = 6;
-  static const uint8_t kComparesPerStep = 16;  // bounds the time one step spends skipping equal bytes
+  static const uint8_t kComparesPerStep =
+      16;  // bounds the time one step spends skipping equal bytes
   uint8_t image_byte(uint16_t offset) const;
   bool verify();
   NvStore& store_;

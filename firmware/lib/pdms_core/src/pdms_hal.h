@@ -1,5 +1,6 @@
-// The seam between the portable board logic and the hardware. The Arduino glue implements these on the
-// ATmega2560; the native unit tests implement them in memory. No Arduino.h anywhere in this library.
+// The seam between the portable board logic and the hardware. The Arduino glue implements these on
+// the ATmega2560; the native unit tests implement them in memory. No Arduino.h anywhere in this
+// library.
 #pragma once
 
 #include <stddef.h>

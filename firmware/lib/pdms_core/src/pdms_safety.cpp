@@ -23,7 +23,9 @@ uint8_t RelayBank::command(uint8_t mask, uint8_t values) {
   return state_;
 }
 
-void RelayBank::go_safe() { state_ = static_cast<uint8_t>(safe_ & ~tripped_); }
+void RelayBank::go_safe() {
+  state_ = static_cast<uint8_t>(safe_ & ~tripped_);
+}
 
 void RelayBank::trip(uint8_t relay_mask) {
   tripped_ |= relay_mask;

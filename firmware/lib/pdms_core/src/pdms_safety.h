@@ -45,9 +45,9 @@ class RelayBank {
 };
 
 struct CurrentLimit {
-  uint16_t threshold_ma;     // |reading| above this trips; 0 disables the limit
-  uint16_t duration_ms;      // for at least this long
-  uint8_t trip_relay_mask;   // the relays that open
+  uint16_t threshold_ma;    // |reading| above this trips; 0 disables the limit
+  uint16_t duration_ms;     // for at least this long
+  uint8_t trip_relay_mask;  // the relays that open
 };
 
 // Per-sample overcurrent detection: trips once every sample for the full duration read above the

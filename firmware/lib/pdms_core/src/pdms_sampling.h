@@ -1,5 +1,5 @@
-// ADC samples from the conversion interrupt to the main loop, and the decimation windows that average them
-// to the stream rate with a minimum and maximum per channel.
+// ADC samples from the conversion interrupt to the main loop, and the decimation windows that
+// average them to the stream rate with a minimum and maximum per channel.
 #pragma once
 
 #include <stddef.h>
@@ -16,8 +16,8 @@ inline uint8_t channel_bit(uint8_t channel) {
   return kBits[channel & (kChannelCount - 1)];
 }
 
-// Single producer (the ADC interrupt) and single consumer (the main loop). Indices are one byte each, so
-// reads and writes of them are atomic on the AVR without disabling interrupts.
+// Single producer (the ADC interrupt) and single consumer (the main loop). Indices are one byte
+// each, so reads and writes of them are atomic on the AVR without disabling interrupts.
 class SampleRing {
  public:
   static const uint8_t kCapacity = 128;  // power of two; ~14 ms of conversions at 9 kHz
@@ -32,7 +32,8 @@ class SampleRing {
       if (overruns_ != 0xFFFF) overruns_++;
       return;
     }
-    slots_[head] = static_cast<uint16_t>((static_cast<uint16_t>(channel & 7) << 12) | (raw_count & 0x3FF));
+    slots_[head] =
+        static_cast<uint16_t>((static_cast<uint16_t>(channel & 7) << 12) | (raw_count & 0x3FF));
     head_ = next;
   }
 
@@ -46,8 +47,8 @@ class SampleRing {
     return true;
   }
 
-  // The consumer reads the counter; the producer only increments it. A torn 16-bit read can at worst
-  // miss one increment, which the next call returns.
+  // The consumer reads the counter; the producer only increments it. A torn 16-bit read can at
+  // worst miss one increment, which the next call returns.
   uint16_t take_overruns();
 
  private:
@@ -67,9 +68,10 @@ struct ChannelWindow {
 // Mean of a window as ADC counts x 16 (4 fractional bits), rounded.
 uint32_t mean_q4(const ChannelWindow& window);
 
-// Averages blocks of `averaging` conversions per channel. At each stream period the caller takes, per
-// channel, the newest complete block (or, when none completed since the last take, the partial one), so
-// a value is the mean of the latest `averaging` conversions whenever the ADC made that many.
+// Averages blocks of `averaging` conversions per channel. At each stream period the caller takes,
+// per channel, the newest complete block (or, when none completed since the last take, the partial
+// one), so a value is the mean of the latest `averaging` conversions whenever the ADC made that
+// many.
 class Decimator {
  public:
   Decimator() : averaging_(1) { reset(); }

@@ -14,7 +14,9 @@ bool is_current_sensor(SensorType type) {
          type == SensorType::kAcs712_30a || type == SensorType::kIna169;
 }
 
-bool sensor_type_valid(uint8_t type) { return is_valid(static_cast<SensorType>(type)); }
+bool sensor_type_valid(uint8_t type) {
+  return is_valid(static_cast<SensorType>(type));
+}
 
 ChannelUnit unit_of(SensorType type) {
   if (type == SensorType::kDivider) return ChannelUnit::kMillivolt;
@@ -78,7 +80,8 @@ int32_t ChannelConverter::delta_q4_for(int32_t magnitude_milli) const {
   const int32_t kUnreachableDeltaQ4 = 0x7FFF;  // beyond any 10-bit reading: the limit cannot trip
   if (magnitude_milli <= 0) return 0;
   if (magnitude_milli > 500000) return kUnreachableDeltaQ4;
-  int32_t delta = static_cast<int32_t>((static_cast<int64_t>(magnitude_milli) * 4096 + 2048) / scale_q8_);
+  int32_t delta =
+      static_cast<int32_t>((static_cast<int64_t>(magnitude_milli) * 4096 + 2048) / scale_q8_);
   while (delta > 0 && ((delta * scale_q8_ + 2048) >> 12) > magnitude_milli) delta--;
   while (((delta * scale_q8_ + 2048) >> 12) <= magnitude_milli) delta++;
   return delta > kUnreachableDeltaQ4 ? kUnreachableDeltaQ4 : delta;

@@ -1,7 +1,8 @@
-// Sensor transfer functions and per-channel calibration, in fixed point so the AVR converts a window in
-// a few dozen cycles. Values come out in milli-units (mA for current sensors, mV for dividers) or in
-// ADC counts for raw channels. The calibration is the wire protocol's: a zero in counts x 16 and a gain
-// in ppm that multiplies the nominal sensitivity (mV/A of a current sensor, the ratio of a divider).
+// Sensor transfer functions and per-channel calibration, in fixed point so the AVR converts a
+// window in a few dozen cycles. Values come out in milli-units (mA for current sensors, mV for
+// dividers) or in ADC counts for raw channels. The calibration is the wire protocol's: a zero in
+// counts x 16 and a gain in ppm that multiplies the nominal sensitivity (mV/A of a current sensor,
+// the ratio of a divider).
 #pragma once
 
 #include <stdint.h>
@@ -41,15 +42,20 @@ class ChannelConverter {
   int32_t from_q4(int32_t counts_q4) const {
     int32_t delta = counts_q4 - zero_q4_;  // a reading is within +-16368: 16 bits
     if (scale_q8_ <= 32767 && delta >= -32768 && delta <= 32767) {
-      // The usual case: a 16 x 16 -> 32-bit multiply, several times cheaper than 32 x 32 on the AVR.
-      return round_q12(static_cast<int32_t>(static_cast<int16_t>(delta)) * static_cast<int16_t>(scale_q8_));
+      // The usual case: a 16 x 16 -> 32-bit multiply, several times cheaper than 32 x 32 on the
+      // AVR.
+      return round_q12(static_cast<int32_t>(static_cast<int16_t>(delta)) *
+                       static_cast<int16_t>(scale_q8_));
     }
     return round_q12(delta * scale_q8_);
   }
-  int32_t from_count(uint16_t raw_count) const { return from_q4(static_cast<int32_t>(raw_count) << 4); }
+  int32_t from_count(uint16_t raw_count) const {
+    return from_q4(static_cast<int32_t>(raw_count) << 4);
+  }
   int32_t zero_q4() const { return zero_q4_; }
   int32_t scale() const { return scale_q8_; }
-  // The smallest |counts x 16 - zero| that reads above magnitude_milli (for the per-sample trip check).
+  // The smallest |counts x 16 - zero| that reads above magnitude_milli (for the per-sample trip
+  // check).
   int32_t delta_q4_for(int32_t magnitude_milli) const;
 
  private:

@@ -1,0 +1,188 @@
+"""The built PDMS firmware: artefacts, memory budget, and the real .elf booting and speaking in simavr.
+
+These run the exact binary that is flashed (build/firmware/pdms.elf) on simavr's ATmega2560 at 16 MHz,
+in simulated time (deterministic: the analog inputs are constant and the host bytes arrive at fixed
+simulated milliseconds). The full rig with ptys and fault injection is hil/; this checks the build.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+from pnav.protocol import (
+    DEFINITION_HASH,
+    PROTOCOL_VERSION,
+    Ack,
+    ChannelConfig,
+    ChannelInfo,
+    Config,
+    ConfigureStream,
+    DeviceInfo,
+    Fault,
+    FaultKind,
+    GetConfig,
+    Heartbeat,
+    Hello,
+    Nak,
+    Reboot,
+    RelayInfo,
+    ResetCause,
+    SaveConfig,
+    SensorType,
+    SetCalibration,
+    SetRelays,
+    Status,
+    Telemetry,
+)
+
+BOOT_LEVELS = 0x01  # Donkey: motors off (active-low pin high), lidar, camera, compute on (pins low)
+RAM_BUDGET_BYTES = 4096
+REBOOT_MAGIC = 0xB007
+
+
+def hello(request_id: int = 1) -> Hello:
+    return Hello(request_id=request_id, protocol_version=PROTOCOL_VERSION, definition_hash=DEFINITION_HASH)
+
+
+def test_build_fits_the_ram_budget_and_has_its_interrupts(firmware_elf: Path) -> None:
+    """GIVEN the built firmware WHEN its sections and symbols are read THEN data + bss stay within 4 KiB,
+    the hex is Intel HEX, the reset cause is saved in .init3, the ADC and UART interrupts exist, and
+    nothing calls the blocking analogRead()."""
+    size = subprocess.run(["avr-size", "-A", str(firmware_elf)], capture_output=True, text=True, check=True)
+    sections = {m[1]: int(m[2]) for m in re.finditer(r"^(\.\w+)\s+(\d+)", size.stdout, re.MULTILINE)}
+    ram_bytes = sections.get(".data", 0) + sections.get(".bss", 0) + sections.get(".noinit", 0)
+    assert 0 < ram_bytes <= RAM_BUDGET_BYTES
+    assert sections[".text"] > 1000
+
+    hex_lines = firmware_elf.with_suffix(".hex").read_text().splitlines()
+    assert hex_lines[-1] == ":00000001FF"
+    assert all(line.startswith(":") for line in hex_lines)
+
+    symbols = subprocess.run(["avr-nm", str(firmware_elf)], capture_output=True, text=True, check=True)
+    address = {
+        parts[2]: int(parts[0], 16)
+        for parts in map(str.split, symbols.stdout.splitlines())
+        if len(parts) == 3
+    }
+    # .init3 sits between the vectors' end (__ctors_end) and the RAM set-up of .init4 (__do_copy_data)
+    assert address["__ctors_end"] <= address["pdms_save_reset_cause"] < address["__do_copy_data"]
+    names = symbols.stdout
+    for vector in ("__vector_25", "__vector_26", "__vector_29"):  # USART0 RX, USART0 UDRE, ADC
+        assert vector in names
+    assert "analogRead" not in names
+
+
+def test_boots_into_the_boot_relay_states_and_announces_itself(simavr, firmware_elf: Path) -> None:
+    """GIVEN a fresh board (blank EEPROM) WHEN it runs 30 ms THEN PORTA gets the boot levels once, within
+    5 ms of reset, and the board sends DEVICE_INFO (request 0, power-on) and an EEPROM_INVALID fault."""
+    run = simavr.run(30)
+    assert run.porta and run.porta[0][1] == BOOT_LEVELS
+    assert run.porta[0][0] < 5000
+    assert [value for _, value in run.porta] == [BOOT_LEVELS]
+    info = run.messages(DeviceInfo)
+    assert len(info) == 1
+    assert info[0].request_id == 0
+    assert info[0].definition_hash == DEFINITION_HASH
+    assert info[0].reset_cause == ResetCause.POWER_ON
+    assert info[0].channel_count == 8 and info[0].relay_count == 8
+    faults = run.messages(Fault)
+    assert [f.kind for f in faults] == [FaultKind.EEPROM_INVALID]
+    assert run.decoder.counters.crc_errors == 0
+
+
+def test_handshake_then_set_relays_switches_the_pins_before_the_ack(simavr, new_script) -> None:
+    """GIVEN a booted board WHEN the host says HELLO at 10 ms and switches the motors on at 30 ms THEN the
+    tables come back with the ACK, the motors' pin goes low within 2 ms, and the ACK comes after it."""
+    script = new_script().at(10, hello(1)).at(30, SetRelays(request_id=2, relay_mask=0x01, relay_state=0x01))
+    run = simavr.run(60, script)
+    assert len(run.messages(ChannelInfo)) == 8
+    assert len(run.messages(RelayInfo)) == 8
+    assert run.messages(ChannelInfo)[0].sensor == SensorType.INA169
+    changes = [(t, value) for t, value in run.porta if value != BOOT_LEVELS]
+    assert changes and changes[0][1] == 0x00
+    ack = [t for t in run.timed(Ack) if t.frame.message.request_id == 2]
+    assert ack
+    assert 30000 < changes[0][0] < 32000
+    assert changes[0][0] < ack[0].end_us
+
+
+def test_streams_1khz_telemetry_with_the_converted_inputs(simavr, new_script) -> None:
+    """GIVEN 1.000 A on the INA169 (1000 mV), +2.000 A on the first ACS712 (2500 + 370 mV) and 24 V on the
+    motor divider (2182 mV) WHEN the host streams all 8 channels at 1 kHz for 1 s THEN frames arrive at
+    >= 950 per second with consecutive sample_seq, the values are within 2 % (+ one ADC step), and the ADC
+    makes >= 8000 conversions per second."""
+    script = (
+        new_script()
+        .at(5, hello(1))
+        .at(10, ConfigureStream(request_id=2, rate_hz=1000, averaging_samples=1, channel_mask=0xFF))
+    )
+    for ms in range(100, 1100, 100):
+        script.at(ms, Heartbeat(host_uptime_ms=ms))
+    run = simavr.run(1050, script, adc_mv={0: 1000, 1: 2870, 2: 2500, 3: 2500, 4: 2182})
+    frames = [t for t in run.timed(Telemetry) if t.end_us > 100_000]
+    duration_s = (frames[-1].end_us - frames[0].end_us) / 1e6
+    assert len(frames) / duration_s >= 950
+    seqs = [t.frame.message.sample_seq for t in frames]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    last = frames[-1].frame.message
+    assert abs(last.mean_milli[0] - 1000) <= 20 + 5
+    assert abs(last.mean_milli[1] - 2000) <= 40 + 27
+    assert abs(last.mean_milli[4] - 24000) <= 480 + 54
+    assert run.adc_conversions / (run.cycles / 16e6) >= 8000
+    status = run.messages(Status)
+    assert status and status[-1].tx_dropped == 0 and status[-1].adc_overruns == 0
+
+
+def test_heartbeat_silence_puts_the_relays_in_their_safe_state(simavr, new_script) -> None:
+    """GIVEN everything switched on and heartbeats every 100 ms until 300 ms WHEN the host falls silent
+    THEN within the 500 ms timeout plus one heartbeat period the motors are off and compute stays on."""
+    script = new_script().at(5, hello(1)).at(20, SetRelays(request_id=2, relay_mask=0x0F, relay_state=0x0F))
+    for ms in (100, 200, 300):
+        script.at(ms, Heartbeat(host_uptime_ms=ms))
+    run = simavr.run(1000, script)
+    all_on = [t for t, value in run.porta if value == 0x00]
+    safe = [t for t, value in run.porta if value == BOOT_LEVELS and t > 100_000]
+    assert all_on and 20_000 < all_on[0] < 22_000
+    assert safe and 800_000 <= safe[0] <= 900_000
+    assert FaultKind.HEARTBEAT_LOST in [f.kind for f in run.messages(Fault)]
+
+
+def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_path: Path) -> None:
+    """GIVEN a calibration saved with SAVE_CONFIG into an EEPROM file WHEN a new simulation boots from that
+    file THEN there is no EEPROM fault and GET_CONFIG returns the saved zero and gain."""
+    eeprom = tmp_path / "eeprom.bin"
+    first = new_script().at(5, hello(1))
+    first.at(
+        10,
+        SetCalibration(
+            request_id=2, channel=2, sensor=SensorType.ACS712_05B, zero_counts_x16=8300, gain_ppm=1_015_000
+        ),
+    )
+    first.at(15, SaveConfig(request_id=3))
+    for ms in range(100, 2000, 100):
+        first.at(ms, Heartbeat(host_uptime_ms=ms))
+    saved = simavr.run(2000, first, eeprom=eeprom)
+    assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
+
+    second = new_script().at(5, hello(1)).at(10, GetConfig(request_id=2))
+    restarted = simavr.run(40, second, eeprom=eeprom)
+    assert FaultKind.EEPROM_INVALID not in [f.kind for f in restarted.messages(Fault)]
+    config = restarted.messages(Config)
+    assert config and config[0].eeprom_valid and not config[0].unsaved_changes
+    channel = [c for c in restarted.messages(ChannelConfig) if c.channel == 2]
+    assert channel and channel[0].zero_counts_x16 == 8300 and channel[0].gain_ppm == 1_015_000
+
+
+def test_reboot_command_restarts_the_board_with_a_software_reset_cause(simavr, new_script) -> None:
+    """GIVEN a connected board WHEN the host sends REBOOT with the magic THEN the ACK comes, the board
+    restarts through the watchdog and announces itself again with reset cause SOFTWARE."""
+    script = new_script().at(5, hello(1)).at(10, Reboot(request_id=2, confirm=REBOOT_MAGIC))
+    run = simavr.run(100, script)
+    infos = run.messages(DeviceInfo)
+    assert any(a.request_id == 2 for a in run.messages(Ack))
+    boots = [i for i in infos if i.request_id == 0]
+    assert len(boots) == 2
+    assert boots[1].reset_cause & ResetCause.SOFTWARE
+    assert not boots[1].reset_cause & ResetCause.WATCHDOG
