@@ -62,12 +62,10 @@ def _value_check(f: Field, expr: str) -> str | None:
         return f"!is_valid({expr})"
     if f.is_bool or f.is_char:
         return None
-    tlo, thi = INT_TYPES[f.wire][1], INT_TYPES[f.wire][2]
-    conds = []
-    if f.lo > tlo:
-        conds.append(f"{expr} < {_literal(f.lo, f.wire)}")
-    if f.hi < thi:
-        conds.append(f"{expr} > {_literal(f.hi, f.wire)}")
+    lo, hi = f.narrowed_bounds()
+    conds = [] if lo is None else [f"{expr} < {_literal(lo, f.wire)}"]
+    if hi is not None:
+        conds.append(f"{expr} > {_literal(hi, f.wire)}")
     return " || ".join(conds) if conds else None
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import textwrap
 
-from pdms_model import FRAME_OVERHEAD_BYTES, INT_TYPES, STRUCT_CODES, Enum, Field, Message, Model
+from pdms_model import FRAME_OVERHEAD_BYTES, STRUCT_CODES, Enum, Field, Message, Model
 
 
 def _upper(name: str) -> str:
@@ -276,13 +276,8 @@ def _snake_upper(camel: str) -> str:
 
 
 def _py_range_conds(f: Field, expr: str) -> list[str]:
-    tlo, thi = INT_TYPES[f.wire][1], INT_TYPES[f.wire][2]
-    conds = []
-    if f.lo > tlo:
-        conds.append(f"{expr} < {f.lo}")
-    if f.hi < thi:
-        conds.append(f"{expr} > {f.hi}")
-    return conds
+    lo, hi = f.narrowed_bounds()
+    return ([] if lo is None else [f"{expr} < {lo}"]) + ([] if hi is None else [f"{expr} > {hi}"])
 
 
 HELPERS = '''

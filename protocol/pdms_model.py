@@ -118,6 +118,11 @@ class Field:
             return 1
         return INT_TYPES[self.wire][2] if self.max is None else self.max
 
+    def narrowed_bounds(self) -> tuple[int | None, int | None]:
+        """(min, max) where narrower than the wire type's, each None when not: the checks a codec needs."""
+        tlo, thi = INT_TYPES[self.wire][1], INT_TYPES[self.wire][2]
+        return (self.lo if self.lo > tlo else None, self.hi if self.hi < thi else None)
+
     @property
     def narrowed(self) -> bool:
         """True when the range is narrower than the wire type (a check is needed)."""

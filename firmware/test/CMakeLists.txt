@@ -13,4 +13,4 @@ endif()
 
 add_executable(pdms_core_tests ${PDMS_TEST_SOURCES})
 target_link_libraries(pdms_core_tests PRIVATE pdms_core GTest::gtest_main)
-gtest_discover_tests(pdms_core_tests DISCOVERY_TIMEOUT 30)
+gtest_discover_tests(pdms_core_tests TEST_PREFIX "firmware." DISCOVERY_TIMEOUT 30)

@@ -29,9 +29,12 @@ def lockstep() -> Iterator[tuple[MotorController, VirtualDriveRig, LockstepClock
 def test_wheels_accelerate_no_faster_than_the_profile_allows(
     lockstep: tuple[MotorController, VirtualDriveRig, LockstepClock],
 ) -> None:
-    """GIVEN the robot at rest WHEN a twist needing 2000 motor RPM is held THEN after 0.25 s of simulated time
-    the wheels are near 4000 rpm/s * 0.25 s = 1000 RPM, not at 2000, and by 1 s they have reached 2000 RPM."""
+    """GIVEN the robot at rest WHEN a twist needing 2000 motor RPM is held THEN at no time does a wheel turn
+    faster than max_motor_accel_rpm_per_s * t; after 0.26 s it is near 4000 rpm/s * 0.24 s (one cycle
+    passes before the first ramp step), less up to one TPDO period of reporting delay; by 1 s it holds
+    2000 RPM, and the current the host reads (0x6078 in TPDO1, scaled by 0x6075) is the motor model's."""
     controller, rig, clock = lockstep
+    accel = controller.kinematics.max_motor_accel_rpm_per_s
     twist = Twist(2000.0 / controller.kinematics.twist_to_motor_rpm(Twist(1.0, 0.0, 0.0))[0], 0.0, 0.0)
     started_s = clock.now_s()
     speeds: dict[float, list[float]] = {}
@@ -39,12 +42,21 @@ def test_wheels_accelerate_no_faster_than_the_profile_allows(
         controller.command(twist)
         clock.sleep_s(CYCLE_S)
         status = controller.step()
-        speeds[round(clock.now_s() - started_s, 3)] = [wheel.velocity_rpm for wheel in status.wheels]
-    quarter = speeds[0.26]
-    assert all(700.0 < rpm < 1150.0 for rpm in quarter), quarter
+        elapsed_s = clock.now_s() - started_s
+        assert all(rpm <= accel * elapsed_s + 1e-6 for rpm in (wheel.velocity_rpm for wheel in status.wheels))
+        speeds[round(elapsed_s, 3)] = [wheel.velocity_rpm for wheel in status.wheels]
+    tpdo_s = controller.can.tpdo_period_ms / 1000.0
+    ramping_s = 0.26 - CYCLE_S
+    assert all(accel * (ramping_s - tpdo_s - CYCLE_S) <= rpm <= accel * ramping_s for rpm in speeds[0.26])
     assert all(rpm == pytest.approx(2000.0, abs=1.0) for rpm in speeds[1.0])
     assert [state.wheel_rpm for state in rig.bank.wheel_states()] == pytest.approx([50.0] * 4, abs=0.1)
-    assert rig.bank.motor_power_w() > 4 * 0.525
+    model_a = [state.phase_current_a for state in rig.bank.model.motors([2000.0] * 4)]
+    rated_ma = rig.bank.drives[1].rated_current_ma
+    # The drive reports thousandths of its rated current: 5 mA steps.
+    assert [wheel.current_ma for wheel in status.wheels] == pytest.approx(
+        [1000.0 * amps for amps in model_a], abs=rated_ma / 1000.0
+    )
+    assert rig.bank.motor_power_w() == pytest.approx(rig.bank.model.total_power_w([2000.0] * 4))
 
 
 def test_a_silent_host_makes_the_drives_fault_on_their_rpdo_deadline(

@@ -2,29 +2,44 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import select
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import can
 import pytest
 
+from pnav_sim.drives.lockstep import settle
 from pnav_sim.drives.rig import private_channel
 from pnav_sim.drives.slcan_adapter import VirtualSlcanAdapter, decode_frame, encode_frame
 
 
+@dataclasses.dataclass
+class BusSide:
+    """The adapter, and another node on its bus: `node` sends, `received` gets what it hears (through a
+    Notifier, so `settle` can tell when the bus is quiet)."""
+
+    adapter: VirtualSlcanAdapter
+    node: can.BusABC
+    received: can.BufferedReader
+    channel: str
+
+
 @pytest.fixture
-def bus_side() -> Iterator[tuple[VirtualSlcanAdapter, can.BusABC]]:
+def bus_side() -> Iterator[BusSide]:
     channel = private_channel()
     adapter_bus = can.Bus(interface="virtual", channel=channel)
     other_node = can.Bus(interface="virtual", channel=channel)
+    received = can.BufferedReader()
+    notifier = can.Notifier(other_node, [received], timeout=0.1)
     adapter = VirtualSlcanAdapter(adapter_bus)
     try:
-        yield adapter, other_node
+        yield BusSide(adapter, other_node, received, channel)
     finally:
         adapter.close()
+        notifier.stop()
         adapter_bus.shutdown()
         other_node.shutdown()
 
@@ -39,12 +54,10 @@ def read_until(fd: int, wanted: bytes, timeout_s: float = 2.0) -> bytes:
     return data
 
 
-def test_python_can_slcan_client_exchanges_frames_with_the_bus(
-    bus_side: tuple[VirtualSlcanAdapter, can.BusABC], tmp_path: Path
-) -> None:
+def test_python_can_slcan_client_exchanges_frames_with_the_bus(bus_side: BusSide) -> None:
     """GIVEN the adapter in front of a bus WHEN python-can's slcan client sends a frame and a bus node answers
     THEN each side receives the other's frame unchanged, and the client's bitrate command was understood."""
-    adapter, node = bus_side
+    adapter, node = bus_side.adapter, bus_side.node
     client = can.Bus(interface="slcan", channel=adapter.path, bitrate=500000, sleep_after_open=0)
     try:
         client.send(
@@ -52,7 +65,7 @@ def test_python_can_slcan_client_exchanges_frames_with_the_bus(
                 arbitration_id=0x601, data=bytes([0x40, 0x41, 0x60, 0, 0, 0, 0, 0]), is_extended_id=False
             )
         )
-        received = node.recv(2.0)
+        received = bus_side.received.get_message(2.0)
         assert received is not None and received.arbitration_id == 0x601
         assert bytes(received.data) == bytes([0x40, 0x41, 0x60, 0, 0, 0, 0, 0])
         assert adapter.bitrate == 500000 and adapter.is_open
@@ -71,20 +84,18 @@ def test_python_can_slcan_client_exchanges_frames_with_the_bus(
     assert not adapter.is_open  # python-can sends C at shutdown
 
 
-def test_raw_commands_in_one_write_and_frames_only_while_open(
-    bus_side: tuple[VirtualSlcanAdapter, can.BusABC],
-) -> None:
+def test_raw_commands_in_one_write_and_frames_only_while_open(bus_side: BusSide) -> None:
     """GIVEN a raw pty client WHEN bus frames arrive before 'O' THEN none reach the client; WHEN 'S6', 'O'
     and a frame come in one write THEN all three are applied; a malformed frame gets BEL; after 'C'
     nothing flows."""
-    adapter, node = bus_side
+    adapter, node = bus_side.adapter, bus_side.node
     fd = os.open(adapter.path, os.O_RDWR | os.O_NOCTTY)
     try:
         node.send(can.Message(arbitration_id=0x181, data=b"\x01", is_extended_id=False))
-        time.sleep(0.2)
-        assert adapter.frames_to_host == 0
+        settle(bus_side.channel)  # the adapter has taken the frame and is waiting for the next
+        assert adapter.frames_to_host == 0 and adapter.frames_dropped == 0
         os.write(fd, b"S6\rO\rt2022AB01\r")
-        received = node.recv(2.0)
+        received = bus_side.received.get_message(2.0)
         assert (
             received is not None and received.arbitration_id == 0x202 and bytes(received.data) == b"\xab\x01"
         )
@@ -96,7 +107,7 @@ def test_raw_commands_in_one_write_and_frames_only_while_open(
         read_until(fd, b"\r", 0.3)
         forwarded = adapter.frames_to_host
         node.send(can.Message(arbitration_id=0x183, data=b"\x04", is_extended_id=False))
-        time.sleep(0.2)
+        settle(bus_side.channel)
         assert adapter.frames_to_host == forwarded
     finally:
         os.close(fd)

@@ -7,6 +7,7 @@ simulated milliseconds). The full rig with ptys and fault injection is hil/; thi
 
 from __future__ import annotations
 
+import random
 import re
 import subprocess
 from pathlib import Path
@@ -186,3 +187,40 @@ def test_reboot_command_restarts_the_board_with_a_software_reset_cause(simavr, n
     assert len(boots) == 2
     assert boots[1].reset_cause & ResetCause.SOFTWARE
     assert not boots[1].reset_cause & ResetCause.WATCHDOG
+
+
+def test_overcurrent_on_the_motor_rail_trips_the_motors_relay(simavr, new_script) -> None:
+    """GIVEN the motors switched on and the default limit (4.5 A for 100 ms on the INA169 channel) WHEN the
+    motor current steps from 1 A to 4.8 A at 200 ms THEN the motors' pin goes high (relay off) between 100
+    and 102 ms later, the other relays stay on, and a FAULT names channel 0."""
+    script = new_script().at(5, hello(1)).at(20, SetRelays(request_id=2, relay_mask=0x01, relay_state=0x01))
+    for ms in range(100, 500, 100):
+        script.at(ms, Heartbeat(host_uptime_ms=ms))
+    run = simavr.run(500, script, adc_mv={0: 1000}, adc_steps=[(200, 0, 4800)])
+    tripped = [t for t, value in run.porta if value == BOOT_LEVELS and t > 20_000]
+    assert tripped and 300_000 <= tripped[0] <= 302_000
+    faults = [f for f in run.messages(Fault) if f.kind == FaultKind.OVERCURRENT]
+    assert len(faults) == 1
+    assert faults[0].channel == 0 and faults[0].value_milli > 4500
+    assert faults[0].relay_state & 0x0E == 0x0E
+
+
+def test_garbage_on_the_wire_never_moves_a_relay(simavr, new_script) -> None:
+    """GIVEN a connected board with its relays set WHEN 3,000 seeded random bytes arrive THEN PORTA keeps
+    its value, STATUS counts the rejected frames, and a SET_RELAYS after them is still executed."""
+    rng = random.Random(7)
+    script = new_script().at(5, hello(1)).at(20, SetRelays(request_id=2, relay_mask=0x0F, relay_state=0x05))
+    for chunk in range(30):
+        script.sends.append((40 + chunk * 5, bytes(rng.randrange(256) for _ in range(100))))
+    script.sends.append((300, b"\x00"))
+    script.at(301, SetRelays(request_id=3, relay_mask=0x0F, relay_state=0x0F))
+    for ms in range(400, 1100, 100):
+        script.at(ms, Heartbeat(host_uptime_ms=ms))
+    run = simavr.run(1050, script)
+    set_by_command = 0x0F & ~0x05  # active-low: relays 0 and 2 on -> pins low
+    changes = [value for t, value in run.porta if 20_000 < t < 300_000]
+    assert changes == [set_by_command]
+    assert run.porta[-1][1] == 0x00 and run.porta[-1][0] > 300_000
+    assert any(a.request_id == 3 for a in run.messages(Ack))
+    status = run.messages(Status)[-1]
+    assert status.rx_crc_errors + status.rx_bad_frames + status.rx_overruns > 10

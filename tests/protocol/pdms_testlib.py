@@ -4,6 +4,7 @@ protocol/gen_vectors.py, hypothesis strategies built from the definition, and th
 from __future__ import annotations
 
 import os
+import random
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +27,44 @@ import pdms_model  # noqa: E402
 MODEL = pdms_model.load_model(PROTOCOL_DIR / "pdms.toml")
 ref_decode_payload = gen_vectors.ref_decode_payload
 PRINTABLE = "".join(chr(c) for c in range(0x20, 0x7F))
+
+
+def _random_value(rng: random.Random, f: Any) -> Any:
+    if f.is_char:
+        return "".join(rng.choice(PRINTABLE) for _ in range(rng.randrange(f.count + 1)))
+    if f.is_bool:
+        return rng.randrange(2) == 1
+    if f.enum is not None:
+        cls = getattr(proto, f.enum.name)
+        return cls(rng.getrandbits(32) & f.enum.all_bits) if f.enum.flags else rng.choice(list(cls))
+    if f.is_array:
+        return tuple(rng.randint(f.lo, f.hi) for _ in range(f.count))
+    return rng.randint(f.lo, f.hi)
+
+
+def random_message(rng: random.Random, message_def: Any = None) -> proto.Message:
+    """A valid message (of any type when message_def is None) with seeded random values over each field's
+    whole range; masked array elements outside the mask are 0, as a decoder gives them back."""
+    m = message_def if message_def is not None else rng.choice(MODEL.messages)
+    values = {f.name: _random_value(rng, f) for f in m.fields}
+    for f in m.masked_fields:
+        mask = values[f.mask]
+        values[f.name] = tuple(v if mask >> i & 1 else 0 for i, v in enumerate(values[f.name]))
+    message: proto.Message = getattr(proto, m.camel)(**values)
+    return message
+
+
+def feed_chunks(decoder: proto.FrameDecoder, data: bytes, sizes: list[int]) -> list[proto.Frame]:
+    """Feeds data to decoder in chunks of sizes[0], sizes[1], ... (cycling) and returns the frames."""
+    frames: list[proto.Frame] = []
+    pos = 0
+    index = 0
+    while pos < len(data):
+        size = sizes[index % len(sizes)]
+        frames += decoder.feed(data[pos : pos + size])
+        pos += size
+        index += 1
+    return frames
 
 
 def field_strategy(f: Any) -> st.SearchStrategy[Any]:

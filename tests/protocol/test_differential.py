@@ -14,7 +14,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from pdms_testlib import MODEL, native_binary
+from pdms_testlib import MODEL, native_binary, random_message
 
 import pnav.protocol as proto
 
@@ -29,21 +29,7 @@ def decode_tool() -> Path:
 
 
 def valid_frame(rng: random.Random) -> bytes:
-    choice = rng.randrange(3)
-    seq = rng.randrange(256)
-    if choice == 0:
-        mask = rng.randrange(256)
-        values = tuple(rng.randrange(-32768, 32768) if mask >> i & 1 else 0 for i in range(8))
-        return proto.encode_frame(
-            proto.Telemetry(channel_mask=mask, mean_milli=values, max_milli=values), seq
-        )
-    if choice == 1:
-        return proto.encode_frame(
-            proto.Nak(request_id=rng.getrandbits(16), result=proto.ResultCode.BUSY), seq
-        )
-    return proto.encode_frame(
-        proto.SetLimits(channel=rng.randrange(8), duration_ms=1 + rng.randrange(60000)), seq
-    )
+    return proto.encode_frame(random_message(rng), rng.randrange(256))
 
 
 def authentic_frame(rng: random.Random) -> bytes:

@@ -7,7 +7,7 @@ followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN noth
 frame re-encodes to exactly its bytes, an authentic frame is delivered exactly when the independent
 reference decoder of protocol/gen_vectors.py accepts its payload, the probe after every input is decoded,
 and corrupted frames are accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs;
-the `slow` test runs 1,000,000 when PNAV_SLOW_TESTS=1 (about 50 s), and `make bench` reports a
+the `slow` test runs 1,000,000 when PNAV_SLOW_TESTS=1 (about 2 minutes), and `make bench` reports a
 1,000,000-input run too.
 """
 
@@ -17,7 +17,7 @@ import os
 import random
 
 import pytest
-from pdms_testlib import MODEL, ref_decode_payload
+from pdms_testlib import MODEL, random_message, ref_decode_payload
 
 import pnav.protocol as proto
 
@@ -25,28 +25,8 @@ MESSAGES = sorted(MODEL.messages, key=lambda m: m.id)
 
 
 def make_valid(rng: random.Random) -> bytes:
-    seq = rng.randrange(256)
-    kind = rng.randrange(4)
-    if kind == 0:
-        mask = rng.randrange(256)
-        values = tuple(rng.randrange(-32768, 32768) if mask >> i & 1 else 0 for i in range(8))
-        message: proto.Message = proto.Telemetry(
-            timestamp_us=rng.getrandbits(32),
-            sample_seq=rng.getrandbits(32),
-            channel_mask=mask,
-            mean_milli=values,
-            min_milli=values,
-            max_milli=values,
-        )
-    elif kind == 1:
-        message = proto.Ack(request_id=rng.getrandbits(16), command_id=rng.getrandbits(8))
-    elif kind == 2:
-        message = proto.SetRelays(request_id=rng.getrandbits(16), relay_mask=rng.getrandbits(8))
-    else:
-        message = proto.DeviceInfo(
-            board_name="".join(chr(rng.randrange(0x20, 0x7F)) for _ in range(rng.randrange(13)))
-        )
-    return proto.encode_frame(message, seq)
+    """A valid frame of any message, random values over each field's range, any seq."""
+    return proto.encode_frame(random_message(rng), rng.randrange(256))
 
 
 def make_authentic(rng: random.Random) -> tuple[bytes, bool]:
@@ -161,6 +141,6 @@ def test_fuzz_50k() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(os.environ.get("PNAV_SLOW_TESTS") != "1", reason="set PNAV_SLOW_TESTS=1 (about 50 s)")
+@pytest.mark.skipif(os.environ.get("PNAV_SLOW_TESTS") != "1", reason="set PNAV_SLOW_TESTS=1 (about 2 min)")
 def test_fuzz_1m() -> None:
     check(fuzz(1_000_000, seed=20261214))

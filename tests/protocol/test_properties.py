@@ -11,7 +11,7 @@ from typing import Any
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pdms_testlib import MODEL, any_message, message_of
+from pdms_testlib import MODEL, any_message, feed_chunks, message_of
 
 import pnav.protocol as proto
 
@@ -89,14 +89,7 @@ def test_chunking_never_changes_the_result(parts: list[Any], cuts: list[int]) ->
     whole = proto.FrameDecoder()
     want = whole.feed(stream)
     chunked = proto.FrameDecoder()
-    got: list[proto.Frame] = []
-    pos = 0
-    index = 0
-    while pos < len(stream):
-        size = cuts[index % len(cuts)]
-        got += chunked.feed(stream[pos : pos + size])
-        pos += size
-        index += 1
+    got = feed_chunks(chunked, stream, cuts)
     assert got == want
     assert chunked.counters == whole.counters
     assert chunked.pending_bytes == whole.pending_bytes

@@ -11,7 +11,7 @@ import json
 from typing import Any
 
 import pytest
-from pdms_testlib import MODEL, REPO_ROOT
+from pdms_testlib import MODEL, REPO_ROOT, feed_chunks
 
 import pnav.protocol as proto
 
@@ -51,14 +51,7 @@ def test_valid_vector(vector: dict[str, Any]) -> None:
 
 def feed_in(data: bytes, sizes: list[int]) -> tuple[list[tuple[str, int, dict[str, Any]]], dict[str, int]]:
     decoder = proto.FrameDecoder()
-    frames: list[proto.Frame] = []
-    pos = 0
-    index = 0
-    while pos < len(data):
-        size = sizes[index % len(sizes)]
-        frames += decoder.feed(data[pos : pos + size])
-        pos += size
-        index += 1
+    frames = feed_chunks(decoder, data, sizes)
     got = [(f.msg_id.name, f.seq, proto.message_to_dict(f.message)) for f in frames]
     return got, decoder.counters.as_dict()
 

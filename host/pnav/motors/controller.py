@@ -186,14 +186,25 @@ class MotorController:
         self._watch.last_command_s = self.clock.now_s()
 
     def reset_faults(self) -> None:
+        """Clear the faults and enable every drive again; on MotorError the faults stay and commands stay
+        refused. A drive that lost its heartbeat must be heard again first; a restarted one is configured
+        again; any other faulted drive gets a fault reset (judged on a fresh statusword, not the last one)."""
         readings = self.backend.readings()
-        for node_id in list(self._watch.faults):
-            if readings[node_id].faulted:
-                self.backend.reset_fault(node_id)
-        self._watch.faults.clear()
+        timeout_s = self.can.heartbeat_timeout_ms / 1000.0
+        for node_id, fault in self._watch.faults.items():
+            reading = readings[node_id]
+            if reading.restarted:
+                continue
+            if reading.heartbeat_age_s is None or reading.heartbeat_age_s > timeout_s:
+                raise MotorError(
+                    f"{fault.describe()}: still no heartbeat",
+                    "check the drive's power and CAN wiring, then reset",
+                )
+            self.backend.reset_fault(node_id)
         self._targets_rpm = [0.0] * len(self.motors)
         self._setpoints_rpm = [0.0] * len(self.motors)
         self.backend.enable()
+        self._watch.faults.clear()
         self._watch.last_command_s = self.clock.now_s()
         self.mode = "running"
 
