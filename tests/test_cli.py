@@ -24,6 +24,14 @@ def test_unknown_command_exits_two_with_one_line_error() -> None:
     result = run_pnav("no-such-command")
     assert result.returncode == 2
     assert "invalid choice" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_bad_option_value_is_one_line_naming_the_option() -> None:
+    result = run_pnav("decode", "--no-such-option")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--no-such-option" in lines[0] and "pnav decode --help" in lines[0]
 
 
 def test_every_subcommand_has_help() -> None:
