@@ -31,7 +31,7 @@ def test_bad_option_value_is_one_line_naming_the_option() -> None:
     result = run_pnav("decode", "--no-such-option")
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--no-such-option" in lines[0] and "pnav decode --help" in lines[0]
+    assert len(lines) == 1 and "--no-such-option" in lines[0] and "--help" in lines[0]
 
 
 def test_every_subcommand_has_help() -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from pnav.motors import od402
 from pnav.motors.controller import MotorController
-from pnav.motors.interface import CanConfig
+from pnav.motors.interface import CanConfig, MotorError
 from pnav.motors.kinematics import Twist
 from pnav.profile import load_profile
 from pnav_sim.drives.drive import EMCY_RPDO_TIMEOUT
@@ -155,3 +155,45 @@ def test_a_restarted_drive_stops_the_robot_and_is_configured_again_on_reset() ->
         assert status.mode == "running" and not status.faults
         wanted = run.controller.motor_rpm_for(twist)
         assert [wheel.velocity_rpm for wheel in status.wheels] == pytest.approx(wanted, abs=1.0)
+
+
+def test_heartbeat_loss_is_caught_on_time_and_reset_waits_for_the_drive() -> None:
+    """GIVEN the robot driving WHEN drive 4 falls silent THEN 'heartbeat lost' is reported for node 4 alone
+    no earlier than heartbeat_timeout_ms after its last heartbeat and no later than one cycle after that,
+    and drives 1-3 quick-stop; WHILE it is silent reset_faults fails and commands stay refused; WHEN it
+    speaks again (having faulted itself on its RPDO deadline meanwhile) THEN reset_faults brings all four
+    back to OPERATION ENABLED."""
+    with lockstep_rig() as run:
+        twist = Twist(0.2, 0.0, 0.0)
+        run.cycles(25, twist)
+        drive = run.rig.bank.drives[4]
+        last_heartbeat_s = drive._next_heartbeat_s - drive._heartbeat_period_s
+        drive.muted = True
+        timeout_s = run.controller.can.heartbeat_timeout_ms / 1000.0
+        detected_s = None
+        for _ in range(round(2 * timeout_s / CYCLE_S)):
+            status = run.cycles(1, twist)[-1]
+            if status.mode == "fault":
+                detected_s = run.clock.now_s()
+                break
+        assert detected_s is not None
+        assert timeout_s < detected_s - last_heartbeat_s <= timeout_s + CYCLE_S + 1e-9
+        assert [(fault.node_id, fault.reason) for fault in status.faults] == [(4, "heartbeat lost")]
+        run.cycles(10)
+        states = [state.state for state in run.rig.bank.wheel_states()]
+        assert states[:3] == ["QUICK STOP ACTIVE"] * 3
+        with pytest.raises(MotorError, match=r"rear_right \(node 4\).*still no heartbeat"):
+            run.controller.reset_faults()
+        with pytest.raises(MotorError, match="heartbeat lost"):
+            run.controller.command(twist)
+        run.clock.sleep_s(1.0)
+        assert drive.state == "FAULT" and drive.error_code == EMCY_RPDO_TIMEOUT
+        drive.muted = False
+        run.clock.sleep_s(2 * drive._heartbeat_period_s)
+        run.controller.reset_faults()
+        status = run.cycles(40, twist)[-1]
+        assert status.mode == "running" and not status.faults
+        assert [wheel.state for wheel in status.wheels] == ["OPERATION ENABLED"] * 4
+        assert [wheel.velocity_rpm for wheel in status.wheels] == pytest.approx(
+            run.controller.motor_rpm_for(twist), abs=1.0
+        )
