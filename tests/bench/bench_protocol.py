@@ -152,8 +152,9 @@ def run() -> list[dict[str, Any]]:
     try:
         test_fuzz.check(stats)
         verdict = "pass"
-    except AssertionError:
+    except AssertionError as error:
         verdict = "FAIL"
+        print(f"bench_protocol: the 1,000,000-input Python fuzz run FAILED: {error} {stats}", file=sys.stderr)
     results.append(
         {
             "name": "python fuzz 1M inputs",

@@ -167,7 +167,8 @@ def test_heartbeat_loss_is_caught_on_time_and_reset_waits_for_the_drive() -> Non
         twist = Twist(0.2, 0.0, 0.0)
         run.cycles(25, twist)
         drive = run.rig.bank.drives[4]
-        last_heartbeat_s = drive._next_heartbeat_s - drive._heartbeat_period_s
+        last_heartbeat_s = drive.last_heartbeat_s
+        assert last_heartbeat_s is not None
         drive.muted = True
         timeout_s = run.controller.can.heartbeat_timeout_ms / 1000.0
         detected_s = None
@@ -189,7 +190,7 @@ def test_heartbeat_loss_is_caught_on_time_and_reset_waits_for_the_drive() -> Non
         run.clock.sleep_s(1.0)
         assert drive.state == "FAULT" and drive.error_code == EMCY_RPDO_TIMEOUT
         drive.muted = False
-        run.clock.sleep_s(2 * drive._heartbeat_period_s)
+        run.clock.sleep_s(2 * drive.heartbeat_period_s)
         run.controller.reset_faults()
         status = run.cycles(40, twist)[-1]
         assert status.mode == "running" and not status.faults

@@ -394,6 +394,7 @@ def sixty_seconds(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # the shared 60 s run: ~40 s on an idle 2-core machine, over 2 min when loaded
 def test_sixty_seconds_at_max_stream_rate_lose_nothing(sixty_seconds: LongRun) -> None:
     """GIVEN the stream at the maximum rate (1 kHz), all eight channels, averaging 1
     WHEN 60 s of simulated time pass with the host heartbeating
@@ -413,6 +414,7 @@ def test_sixty_seconds_at_max_stream_rate_lose_nothing(sixty_seconds: LongRun) -
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # the shared 60 s run: ~40 s on an idle 2-core machine, over 2 min when loaded
 def test_sixty_seconds_at_max_stream_rate_keep_the_rate(sixty_seconds: LongRun) -> None:
     """GIVEN the same 60 s run
     WHEN the frames are counted

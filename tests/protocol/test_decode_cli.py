@@ -47,6 +47,21 @@ def test_json_lines_then_counters(tmp_path: Path) -> None:
     assert counters["bytes_skipped"] == 9 and counters["sequence_gaps"] == 1
 
 
+def test_counters_line_reports_overruns_and_an_unterminated_tail(tmp_path: Path) -> None:
+    # GIVEN an overlong run of 300 non-zero bytes, a valid frame, and a frame cut before its delimiter
+    partial = proto.encode_frame(proto.Heartbeat(host_uptime_ms=5), 0)[:-1]
+    capture = tmp_path / "capture.bin"
+    capture.write_bytes(b"\x55" * 300 + b"\x00" + proto.encode_frame(proto.Ack(request_id=3), 1) + partial)
+    # WHEN decoded THEN the frame is printed, and the counters line has the overrun and the pending bytes
+    result = run_cli(str(capture), "--json")
+    assert result.returncode == 0, result.stderr
+    lines = [json.loads(line) for line in result.stdout.decode().splitlines()]
+    assert [line.get("msg") for line in lines[:-1]] == ["ACK"]
+    counters = lines[-1]["counters"]
+    assert counters["overruns"] == 1 and counters["bytes_skipped"] == 300
+    assert counters["frames_ok"] == 1 and counters["pending_bytes"] == len(partial)
+
+
 def test_stdin_text_output() -> None:
     # GIVEN the capture on stdin WHEN decoded without --json THEN one text line per frame and a counters line
     result = run_cli("-", stdin=STREAM)

@@ -68,6 +68,7 @@ class VirtualDrive:
         self.accel_rpm_per_s = 0.0
         self.current_ma = 0.0
         self.muted = False
+        self.last_heartbeat_s: float | None = None
         self._controlword = 0
         self._booted = False
         self._heartbeat_period_s = 0.0
@@ -82,6 +83,11 @@ class VirtualDrive:
 
     def _set_heartbeat_period(self, heartbeat_time_ms: int) -> None:
         self._heartbeat_period_s = heartbeat_time_ms / 1000.0
+
+    @property
+    def heartbeat_period_s(self) -> float:
+        """The producer heartbeat time the master wrote to 0x1017 (0: none)."""
+        return self._heartbeat_period_s
 
     def _unsigned32(self, index: int) -> int:
         value: int = struct.unpack("<L", self.node.get_data(index, 0))[0]
@@ -180,6 +186,7 @@ class VirtualDrive:
             self._controlword = 0
             self._booted = False
             self._heartbeat_period_s = 0.0
+            self.last_heartbeat_s = None
             self._last_rpdo_s = None
             self._pdo_dirty = True
 
@@ -280,6 +287,7 @@ class VirtualDrive:
             return
         if self._heartbeat_period_s > 0 and now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + self._heartbeat_period_s
+            self.last_heartbeat_s = now_s
             network.send_message(0x700 + self.node_id, bytes([NMT_CODE.get(self.node.nmt.state, 0)]))
         if not operational:
             return
