@@ -67,10 +67,15 @@ $(FW_OUT)/core.a: $(FW_CORE_OBJS)
 	@echo "  AVR-AR   $@"
 	@avr-gcc-ar rcs $@ $^
 
-$(FW_OUT)/app/%.cpp.o: $(FW_DIR)/%.cpp $(FW_BUILD_ID_FILE)
+# Only the glue carries the build id, so a new commit recompiles one file.
+$(FW_OUT)/app/src/%.cpp.o: $(FW_DIR)/src/%.cpp $(FW_BUILD_ID_FILE)
 	@mkdir -p $(@D)
 	@echo "  AVR-CXX  $<"
 	@avr-g++ $(FW_APP_FLAGS) -include $(FW_BUILD_ID_FILE) -c $< -o $@
+$(FW_OUT)/app/lib/%.cpp.o: $(FW_DIR)/lib/%.cpp
+	@mkdir -p $(@D)
+	@echo "  AVR-CXX  $<"
+	@avr-g++ $(FW_APP_FLAGS) -c $< -o $@
 
 $(FW_ELF): $(FW_APP_OBJS) $(FW_OUT)/core.a
 	@echo "  AVR-LD   $@"

@@ -151,4 +151,25 @@ TEST(Vectors, EveryInvalidVectorGivesTheExpectedFramesAndCounters) {
   }
 }
 
+TEST(Vectors, AFrameOfAnotherVersionTellsWhichVersionThePeerSpeaks) {
+  // GIVEN the wrong_version vector (a valid ACK frame, CRC included, with version + 1)
+  const InvalidCase* wrong = nullptr;
+  for (const InvalidCase& c : kInvalidCases) {
+    if (std::strcmp(c.name, "wrong_version") == 0) wrong = &c;
+  }
+  ASSERT_NE(wrong, nullptr);
+  // WHEN fed THEN the decoder reports kBadVersion once, and right then version() and the payload
+  // describe the rejected frame (what a board needs to NAK a HELLO with version_mismatch)
+  pdms::FrameDecoder decoder;
+  size_t bad_versions = 0;
+  for (size_t i = 0; i < wrong->size; ++i) {
+    if (decoder.push(wrong->input[i]) != pdms::FrameDecoder::Event::kBadVersion) continue;
+    ++bad_versions;
+    EXPECT_EQ(decoder.version(), pdms::kProtocolVersion + 1);
+    EXPECT_EQ(decoder.msg_id(), pdms::MsgId::kAck);
+    EXPECT_EQ(decoder.payload_length(), sizeof(uint16_t) + sizeof(uint8_t));
+  }
+  EXPECT_EQ(bad_versions, 1u);
+}
+
 }  // namespace

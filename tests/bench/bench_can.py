@@ -32,7 +32,7 @@ TRIALS = 12
 CPU_CYCLES = 250
 
 
-def latency_trials() -> tuple[list[float], list[float]]:
+def latency_trials() -> tuple[list[float], list[float], float]:
     profile = load_profile("donkey")
     clock = LockstepClock(tick_s=0.001)
     rig = VirtualDriveRig(profile, clock, with_adapter=False)
@@ -43,6 +43,7 @@ def latency_trials() -> tuple[list[float], list[float]]:
     ticks_per_cycle = round(CYCLE_S / clock.tick_s)
     drive_ms: list[float] = []
     host_ms: list[float] = []
+    wall_start_s = time.perf_counter()
     controller.start()
     try:
         for trial in range(TRIALS):
@@ -80,10 +81,11 @@ def latency_trials() -> tuple[list[float], list[float]]:
             if drive_s is not None and host_s is not None:
                 drive_ms.append((drive_s - commanded_s) * 1000.0)
                 host_ms.append((host_s - commanded_s) * 1000.0)
+        speed = clock.now_s() / (time.perf_counter() - wall_start_s)
     finally:
         controller.shutdown()
         rig.close()
-    return drive_ms, host_ms
+    return drive_ms, host_ms, speed
 
 
 def cpu_per_cycle() -> tuple[float, float]:
@@ -129,7 +131,7 @@ def cpu_per_cycle() -> tuple[float, float]:
 
 
 def run() -> list[dict[str, Any]]:
-    drive_ms, host_ms = latency_trials()
+    drive_ms, host_ms, lockstep_speed = latency_trials()
     cpu_ms, step_ms = cpu_per_cycle()
     note = f"{len(drive_ms)} trials, 50 Hz cycle, TPDO every 20 ms, simulated time"
     return [
@@ -155,4 +157,10 @@ def run() -> list[dict[str, Any]]:
             "note": "slcan on a pty, all host threads",
         },
         {"name": "MotorController.step() median", "value": step_ms, "unit": "ms"},
+        {
+            "name": "lock-step host + 4 drives, 1 ms ticks",
+            "value": lockstep_speed,
+            "unit": "x real time",
+            "note": "settles the virtual bus after every tick",
+        },
     ]

@@ -183,8 +183,8 @@ def test_lost_heartbeat_stops_the_others_and_raises_a_fault(
 
 def test_every_frame_is_logged_to_blf_and_asc(drives: DrivesProcess, tmp_path: Path) -> None:
     """GIVEN CAN logging to a BLF and then an ASC file WHEN a controller starts and runs a few cycles THEN
-    both files hold the host's RPDOs (0x201..0x204) and the drives' TPDOs and heartbeats, readable by
-    python-can."""
+    both files, read back by python-can, hold what the host sent (NMT, SDO requests, RPDOs) and what it
+    received (SDO responses, TPDOs, heartbeats)."""
     for suffix, reader in ((".blf", can.BLFReader), (".asc", can.ASCReader)):
         path = tmp_path / f"bus{suffix}"
         controller = MotorController.from_profile(
@@ -199,10 +199,14 @@ def test_every_frame_is_logged_to_blf_and_asc(drives: DrivesProcess, tmp_path: P
             run_cycles(controller, 10, twist=Twist(0.1, 0.0, 0.0))
         finally:
             controller.shutdown()
-        ids = {message.arbitration_id for message in reader(str(path))}
-        assert {0x201, 0x202, 0x203, 0x204} <= ids
-        assert {0x181, 0x182, 0x183, 0x184} <= ids
-        assert 0x701 in ids
+        messages = list(reader(str(path)))
+        ids = {message.arbitration_id for message in messages}
+        assert {0x000, 0x601, 0x602, 0x603, 0x604} <= ids  # sent: NMT and SDO requests
+        assert {0x581, 0x582, 0x583, 0x584} <= ids  # received: SDO responses
+        assert {0x201, 0x202, 0x203, 0x204} <= ids  # sent: RPDO1
+        assert {0x181, 0x182, 0x183, 0x184, 0x701} <= ids  # received: TPDO1, heartbeats
+        nmt_start = [bytes(m.data) for m in messages if m.arbitration_id == 0x000 and m.data[0] == 0x01]
+        assert sorted(nmt_start) == [bytes([0x01, node_id]) for node_id in (1, 2, 3, 4)]
 
 
 def test_an_unplugged_adapter_is_a_motor_error(tmp_path: Path) -> None:

@@ -67,8 +67,8 @@ def write_profile(tmp_path: Path, replace: tuple[str, str]) -> Path:
         ('type = "mecanum"', 'type = "omni"', 'kinematics.type = "omni" is not allowed'),
         (
             "heartbeat_timeout_ms = 300",
-            "heartbeat_timeout_ms = 50",
-            "can.heartbeat_timeout_ms = 50 is out of range",
+            "heartbeat_timeout_ms = 150",
+            "can.heartbeat_timeout_ms = 150 is out of range",
         ),
         ("node_id = 4", "node_id = 3", "node_id values repeat"),
         (

@@ -37,6 +37,11 @@ def simavr(tmp_path_factory: pytest.TempPathFactory, firmware_elf: Path) -> obje
 
 
 @pytest.fixture
+def symbol_address() -> object:
+    return runner.symbol_address
+
+
+@pytest.fixture
 def new_script() -> type:
     """The HostScript class (test modules cannot import conftest under --import-mode=importlib)."""
     return runner.HostScript

@@ -129,6 +129,8 @@ int main(int argc, char** argv) {
 
   const char* eeprom_path = NULL;
   uint32_t watch_pc = 0;
+  unsigned long long jump_cycle = 0;
+  uint32_t jump_pc = 0;
   unsigned long long watch_hits = 0;
   unsigned long long run_ms = strtoull(argv[2], NULL, 10);
   for (int i = 3; i < argc; i++) {
@@ -158,6 +160,13 @@ int main(int argc, char** argv) {
         return 2;
       }
       step->at_cycle = at_ms * 16000ULL;
+    } else if (strncmp(argv[i], "jump:", 5) == 0) {
+      unsigned long long at_ms = 0;
+      if (sscanf(argv[i] + 5, "%llu:%x", &at_ms, &jump_pc) != 2) {
+        fprintf(stderr, "simavr_run: bad %s (want jump:MS:HEXADDR)\n", argv[i]);
+        return 2;
+      }
+      jump_cycle = at_ms * 16000ULL;
     } else if (strncmp(argv[i], "watch:", 6) == 0) {
       watch_pc = (uint32_t)strtoul(argv[i] + 6, NULL, 16);
     } else if (strncmp(argv[i], "eeprom:", 7) == 0) {
@@ -198,6 +207,10 @@ int main(int argc, char** argv) {
       }
     }
     if (watch_pc && avr->pc == watch_pc) watch_hits++;
+    if (jump_pc && avr->cycle >= jump_cycle) {
+      avr->pc = jump_pc;
+      jump_pc = 0;
+    }
     int state = avr_run(avr);
     if (state == cpu_Done || state == cpu_Crashed) {
       printf("CRASH %d\n", state);

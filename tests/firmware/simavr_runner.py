@@ -71,6 +71,7 @@ class Simavr:
         elf: Path = FIRMWARE_ELF,
         adc_steps: list[tuple[int, int, int]] | None = None,
         watch_address: int | None = None,
+        jump: tuple[int, int] | None = None,
     ) -> SimRun:
         args = [str(self.runner), str(elf), str(run_ms)]
         args += [f"adc:{channel}={mv}" for channel, mv in sorted((adc_mv or {}).items())]
@@ -80,6 +81,8 @@ class Simavr:
             args.append(f"eeprom:{eeprom}")
         if watch_address is not None:
             args.append(f"watch:{watch_address:x}")
+        if jump is not None:
+            args.append(f"jump:{jump[0]}:{jump[1]:x}")
         result = subprocess.run(args, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=True)
         return parse_run(result.stdout.splitlines())
 
@@ -110,6 +113,16 @@ def parse_run(lines: Iterable[str]) -> SimRun:
         elif parts[0] == "CRASH":
             raise AssertionError(f"the firmware crashed in simavr: {line}")
     return SimRun(frames, porta, cycles, conversions, decoder, count, hits)
+
+
+def symbol_address(elf: Path, name: str) -> int:
+    """The address of a symbol of the firmware (avr-nm), e.g. __stop_program."""
+    listing = subprocess.run(["avr-nm", "-C", str(elf)], capture_output=True, text=True, check=True).stdout
+    for line in listing.splitlines():
+        parts = line.split(maxsplit=2)
+        if len(parts) == 3 and parts[2] == name:
+            return int(parts[0], 16)
+    raise KeyError(f"{name} not in {elf}")
 
 
 def compile_runner(out_dir: Path) -> Simavr:

@@ -224,3 +224,19 @@ def test_garbage_on_the_wire_never_moves_a_relay(simavr, new_script) -> None:
     assert any(a.request_id == 3 for a in run.messages(Ack))
     status = run.messages(Status)[-1]
     assert status.rx_crc_errors + status.rx_bad_frames + status.rx_overruns > 10
+
+
+def test_a_hung_main_loop_is_reset_by_the_watchdog_and_says_so(
+    simavr, new_script, symbol_address, firmware_elf: Path
+) -> None:
+    """GIVEN a connected board WHEN its main loop hangs at 50 ms (the program counter is sent into
+    avr-libc's endless __stop_program with interrupts on) THEN the 250 ms watchdog resets it, and it boots
+    again announcing reset cause WATCHDOG with a FAULT watchdog_reset."""
+    hang_at = symbol_address(firmware_elf, "__stop_program")
+    script = new_script().at(5, hello(1))
+    run = simavr.run(400, script, jump=(50, hang_at))
+    boots = [t for t in run.timed(DeviceInfo) if t.frame.message.request_id == 0]
+    assert len(boots) == 2
+    assert 50_000 + 240_000 <= boots[1].end_us <= 50_000 + 280_000
+    assert boots[1].frame.message.reset_cause & ResetCause.WATCHDOG
+    assert FaultKind.WATCHDOG_RESET in [f.kind for f in run.messages(Fault)]

@@ -1,6 +1,7 @@
 """A TEST DOUBLE for NVIDIA's tegrastats binary, which cannot run off a Jetson: a shell script that honours
 --interval and prints the real captured lines of tests/data/tegrastats/xavier_nano.txt plus one
-malformed line, in a loop, until it is stopped."""
+malformed line, in a loop, until it is stopped. It writes its arguments to args.txt beside itself, so a
+test can check how it was started."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ def fake_tegrastats(tmp_path: Path) -> Path:
     script = tmp_path / "tegrastats"
     script.write_text(
         "#!/bin/sh\n"
+        f'echo "$@" > "{tmp_path / "args.txt"}"\n'
         'interval=1000\nwhile [ $# -gt 0 ]; do [ "$1" = --interval ] && interval=$2; shift; done\n'
         'delay=$(awk "BEGIN {print $interval/1000}")\n'
         f'while true; do cat "{lines}"; sleep "$delay"; done\n'

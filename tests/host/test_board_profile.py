@@ -84,10 +84,19 @@ def test_profile_without_board_table(tmp_path: Path) -> None:
         load_board_profile(path)
 
 
-def test_cli_reports_unknown_channel_in_one_line_exit_2(tmp_path: Path) -> None:
-    """GIVEN a profile whose rail names an unknown channel WHEN `pnav monitor` loads it
-    THEN it exits 2 with one line naming the key, before touching any port."""
-    path = write_profile(tmp_path, ("current_channel = 3", "current_channel = 5"))
+@pytest.mark.parametrize(
+    ("edit", "expected"),
+    [
+        (("current_channel = 3", "current_channel = 5"), "rails[3].current_channel = 5"),
+        (('name = "input_12v"', 'name = "motor_24v"'), 'rails[1].name = "motor_24v" is a duplicate rail'),
+    ],
+)
+def test_cli_reports_bad_profile_in_one_line_exit_2(
+    tmp_path: Path, edit: tuple[str, str], expected: str
+) -> None:
+    """GIVEN a profile whose rail names an unknown channel, or a duplicate rail WHEN `pnav monitor`
+    loads it THEN it exits 2 with one line naming the key, before touching any port."""
+    path = write_profile(tmp_path, edit)
     result = subprocess.run(
         [sys.executable, "-m", "pnav", "monitor", "--port", str(tmp_path / "none"), "--profile", str(path)],
         capture_output=True,
@@ -97,4 +106,4 @@ def test_cli_reports_unknown_channel_in_one_line_exit_2(tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1
-    assert "rails[3].current_channel = 5" in result.stderr
+    assert expected in result.stderr and "does not exist" not in result.stderr

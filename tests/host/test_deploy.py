@@ -4,6 +4,7 @@ gives the board a stable name and group access without root."""
 from __future__ import annotations
 
 import re
+import shlex
 import shutil
 import subprocess
 from pathlib import Path
@@ -33,6 +34,48 @@ def test_unit_verifies(tmp_path: Path) -> None:
     )
     problems = [line for line in (result.stdout + result.stderr).splitlines() if "pnav-agent" in line]
     assert result.returncode == 0 and problems == [], result.stdout + result.stderr
+
+
+def unit_settings() -> tuple[dict[str, str], list[str]]:
+    """The unit's Environment= values (then the default file's, as EnvironmentFile= overrides them) and
+    its ExecStart words."""
+    environment: dict[str, str] = {}
+    exec_start: list[str] = []
+    for line in (DEPLOY / "pnav-agent.service").read_text().splitlines():
+        if line.startswith("Environment="):
+            for word in shlex.split(line.removeprefix("Environment=")):
+                name, _, value = word.partition("=")
+                environment[name] = value
+        elif line.startswith("ExecStart="):
+            exec_start = shlex.split(line.removeprefix("ExecStart="))
+    for line in (DEPLOY / "pnav-agent.default").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, value = line.partition("=")
+            environment[name] = value
+    return environment, exec_start
+
+
+def test_unit_runs_a_pnav_command_that_exists() -> None:
+    """GIVEN the unit's ExecStart and the shipped /etc/default file WHEN the variables are expanded as
+    systemd does (${X} one word, $X split into words) THEN the pnav parser accepts the command line, it
+    waits for a missing board instead of failing, and it writes below the unit's StateDirectory."""
+    from pnav.cli import build_parser
+
+    environment, words = unit_settings()
+    assert words[0] == "/opt/pnav/venv/bin/pnav"
+    argv: list[str] = []
+    for word in words[1:]:
+        if word.startswith("${") and word.endswith("}"):
+            argv.append(environment[word[2:-1]])
+        elif word.startswith("$"):
+            argv += environment[word[1:]].split()
+        else:
+            argv.append(word)
+    args = build_parser().parse_args(argv)
+    assert callable(args.handler) and args.wait is True
+    assert args.port == "/dev/pdms" and args.out_dir.startswith("/var/lib/pnav")
+    text = (DEPLOY / "pnav-agent.service").read_text()
+    assert "StateDirectory=pnav" in text and "RestartPreventExitStatus=2" in text
 
 
 def test_udev_rule_is_well_formed() -> None:

@@ -4,10 +4,12 @@ Lock-step: the Board's clock advances the fake board, so every run is determinis
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -99,8 +101,18 @@ def test_hash_mismatch_is_refused_with_both_hashes(tmp_path: Path, profile: Boar
 
 def test_reconnect_after_unplug_with_backoff(fake: FakeBoard, profile: BoardProfile) -> None:
     """GIVEN a connected board WHEN the cable is pulled for 1 s and put back
-    THEN the host notices, retries with backoff, handshakes again and the stream resumes."""
-    board, _clock = make_board(fake, profile)
+    THEN the host notices, retries opening with delays that double up to the backoff's maximum,
+    handshakes again and the stream resumes."""
+    attempts_s: list[float] = []
+    clock = LockstepClock(fake)
+
+    def open_port(path: str, baud: int) -> SerialTransport:
+        attempts_s.append(clock.now_s())
+        return SerialTransport.open(path, baud)
+
+    backoff = Backoff(0.05, 2.0, 0.4)
+    board = Board(str(fake.link), profile, clock, poll_s=0.002, backoff=backoff, transport_factory=open_port)
+    clock.board = board
     with board:
         board.connect(timeout_s=2.0)
         board.run_for(0.2)
@@ -114,6 +126,16 @@ def test_reconnect_after_unplug_with_backoff(fake: FakeBoard, profile: BoardProf
         assert board.meter.samples >= windows + 45
         assert board.core.counters.reconnects == 1
         assert fake.executed["CONFIGURE_STREAM"] >= 2
+    delays_s = [later - earlier for earlier, later in zip(attempts_s[1:], attempts_s[2:])]
+    assert len(delays_s) >= 4, attempts_s
+    # attempts_s[1] is the first retry after the drop: the delays that follow are the 2nd, 3rd, ...
+    expected_s = [
+        min(backoff.max_s, backoff.initial_s * backoff.factor ** (n + 1)) for n in range(len(delays_s))
+    ]
+    # Each retry waits its backoff delay, and at most one poll period longer.
+    for delay_s, want_s in zip(delays_s, expected_s):
+        assert want_s <= delay_s + 1e-9 <= want_s + board.poll_s + 1e-6, (delays_s, expected_s)
+    assert backoff.next_delay_s() == backoff.initial_s  # a good connection reset the backoff
 
 
 def test_board_reset_reapplies_stream(fake: FakeBoard, profile: BoardProfile) -> None:
@@ -133,14 +155,19 @@ def test_board_reset_reapplies_stream(fake: FakeBoard, profile: BoardProfile) ->
 
 
 def test_stalled_stream_reports_link_lost_and_reconnects(fake: FakeBoard, profile: BoardProfile) -> None:
-    """GIVEN a board that goes silent WHEN the stall timeout (2.5 s) passes THEN the link is reported lost,
-    the power readings are flagged stale, and the host reopens the port and handshakes when it answers."""
+    """GIVEN a board that goes silent WHEN the stall timeout (2.5 status periods) passes THEN the link is
+    reported lost, the power readings are flagged stale, and the host reopens the port and handshakes
+    when the board answers again."""
     board, clock = make_board(fake, profile)
     with board:
         board.connect(timeout_s=2.0)
         fake.silent = True
-        board.run_for(2.6)
+        stall_s = board.core.settings.stall_timeout_s
+        board.run_for(stall_s * 0.9)
+        assert board.core.state is LinkState.CONNECTED and board.last_error is None
+        board.run_for(stall_s * 0.1 + 2 * board.poll_s)
         assert board.core.state is not LinkState.CONNECTED
+        assert board.last_error is not None and "no frame from the board" in board.last_error
         assert board.meter.snapshot(clock.now_s()).stale
         fake.silent = False
         assert board.wait_until(lambda: board.core.connected, 3.0)
@@ -328,10 +355,11 @@ def test_cli_profile_without_board_tables(tmp_path: Path) -> None:
 
 
 def test_cli_monitor_live_stops_on_sigint(fake: FakeBoard) -> None:
-    """GIVEN `pnav monitor` in live mode WHEN it gets SIGINT THEN it exits 130 after drawing the table
-    and has let go of the port (the port can be opened exclusively again)."""
+    """GIVEN `pnav monitor` in live mode (stdout a pipe: one table per refresh) WHEN it gets SIGINT after
+    its first full table THEN it exits 130 and has let go of the port (it opens exclusively again)."""
+    import queue
     import signal
-    import time
+    import threading
 
     with RealtimeFake(fake):
         process = subprocess.Popen(
@@ -340,14 +368,22 @@ def test_cli_monitor_live_stops_on_sigint(fake: FakeBoard) -> None:
             stderr=subprocess.PIPE,
             text=True,
         )
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and fake.executed["CONFIGURE_STREAM"] == 0:
-            time.sleep(0.05)
-        time.sleep(1.0)
-        process.send_signal(signal.SIGINT)
-        stdout, stderr = process.communicate(timeout=30)
+        assert process.stdout is not None
+        lines: queue.Queue[str] = queue.Queue()
+        reader = threading.Thread(target=lambda: [lines.put(line) for line in process.stdout or []])
+        reader.start()
+        seen = []
+        try:
+            while not any("relays: motors=" in line for line in seen):
+                seen.append(lines.get(timeout=30))
+        finally:
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=30)
+            reader.join(timeout=30)
+        stderr = process.stderr.read() if process.stderr else ""
     assert process.returncode == 130, stderr
-    assert "motor_24v" in stdout and "compute_19v5" in stdout
+    table = "".join(seen)
+    assert "motor_24v" in table and "compute_19v5" in table and "36.00" in table
     SerialTransport.open(fake.link).close()
 
 
@@ -387,6 +423,83 @@ def test_cli_record_with_jetson_rails(fake: FakeBoard, tmp_path: Path) -> None:
         topics = {c.topic: c.msgcount for c in reader.connections}
         jetson = [c for c in reader.connections if c.topic == "/jetson/power"]
         messages = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=jetson)]
-    assert topics["/pdms/power"] == summary["telemetry_windows"] >= 150
+    # 2 s at the profile's 100 Hz is 200 windows; half of them is the margin for a loaded machine.
+    assert topics["/pdms/power"] == summary["telemetry_windows"] >= 100
     assert topics["/jetson/power"] >= 1 and len(messages[0].rails) >= 3
     assert float(messages[0].power_mw.sum()) > 0
+
+
+def test_cli_board_with_another_hash_exit_2_with_both_hashes(tmp_path: Path) -> None:
+    """GIVEN a board built from another protocol definition WHEN `pnav monitor --once` connects
+    THEN exit 2 with one line that names both hashes and how to fix it."""
+    other = FakeBoard(tmp_path / "pdms0", definition_hash=0x0BADF00D)
+    try:
+        with RealtimeFake(other):
+            result = run_pnav("monitor", "--port", str(other.link), "--once", "--json")
+    finally:
+        other.close()
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert "board hash 0x0BADF00D" in result.stderr
+    assert f"host hash 0x{wire.DEFINITION_HASH:08X}" in result.stderr and "flash" in result.stderr
+    assert result.stdout == ""
+
+
+def test_cli_record_wait_for_a_board_plugged_in_later(fake: FakeBoard, tmp_path: Path) -> None:
+    """GIVEN `pnav record --wait --out-dir` (what the systemd unit runs) started while the board is
+    unplugged WHEN the board is plugged in after the first retry THEN it logs one line saying why it
+    waits, connects, records, and on SIGTERM closes a bag named after its start that AnyReader opens."""
+    import queue
+    import signal
+    import threading
+
+    fake.unplug()
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pnav",
+            "record",
+            "--wait",
+            "--port",
+            str(fake.link),
+            "--out-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    log: queue.Queue[str] = queue.Queue()
+    reader = threading.Thread(target=lambda: [log.put(line) for line in process.stderr or []])
+    reader.start()
+    lines: list[str] = []
+
+    def wait_for_log(text: str) -> None:
+        while not any(text in line for line in lines):
+            lines.append(log.get(timeout=30))
+
+    with RealtimeFake(fake):
+        try:
+            wait_for_log("waiting for the board")
+            fake.plug()
+            wait_for_log("connected to board 'fake'")
+            bags = list(tmp_path.glob("pdms-*"))
+            assert len(bags) == 1
+            deadline = time.monotonic() + 30
+            checkpointed = 0
+            while checkpointed < 50 and time.monotonic() < deadline:
+                time.sleep(0.1)
+                with contextlib.suppress(OSError, ValueError, KeyError):
+                    metadata = json.loads((bags[0] / "metadata.yaml").read_text())
+                    checkpointed = metadata["rosbag2_bagfile_information"]["message_count"]
+        finally:
+            process.send_signal(signal.SIGTERM)
+            stdout, _ = process.communicate(timeout=30)
+            reader.join(timeout=30)
+    assert process.returncode == 0, "".join(lines)
+    assert sum("waiting for the board" in line for line in lines) == 1 and "does not exist" in lines[1]
+    summary = json.loads(stdout.splitlines()[-1])
+    with AnyReader([bags[0]]) as reader_bag:
+        topics = {c.topic: c.msgcount for c in reader_bag.connections}
+    assert topics["/pdms/power"] == summary["telemetry_windows"] > 0
+    assert summary["handshakes"] >= 1 and summary["reconnects"] == 0

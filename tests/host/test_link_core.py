@@ -200,3 +200,74 @@ def test_garbage_never_crashes_the_core_or_sends_a_command(chunks: list[bytes]) 
         for message in peer.sent(core):
             assert isinstance(message, (wire.Heartbeat, wire.Hello))
     assert core.counters.telemetry_frames >= 1
+
+
+def test_board_of_another_protocol_version_is_refused() -> None:
+    """GIVEN a board whose frames carry another protocol version (the decoder cannot read them)
+    WHEN it answers the HELLO and the handshake timeout passes THEN the core refuses it, naming the
+    board's version from the rejected frames, and sends nothing more."""
+    from pnav.protocol import generated
+
+    core, peer = LinkCore(), Peer()
+    core.open(0.0)
+    (hello,) = peer.sent(core)
+    board_version = wire.PROTOCOL_VERSION + 1
+    original = generated.PROTOCOL_VERSION
+    generated.PROTOCOL_VERSION = board_version
+    try:
+        answer = handshake_answer(peer, hello.request_id)
+    finally:
+        generated.PROTOCOL_VERSION = original
+    core.receive(answer, 0.01)
+    assert core.state is LinkState.HANDSHAKING and core.decoder.counters.bad_version >= 3
+    core.tick(core.settings.handshake_timeout_s + 0.01)
+    assert core.state is LinkState.REFUSED and peer.sent(core) == []
+    assert core.refusal is not None and core.refusal.board_version == board_version
+    assert core.refusal.reason == "protocol version mismatch"
+    core.tick(10.0)
+    assert peer.sent(core) == []
+
+
+def test_hash_from_the_boot_announcement_survives_a_hello_retry() -> None:
+    """GIVEN a board that announced its boot (DEVICE_INFO, request_id 0) with another hash and then
+    stays silent past the handshake timeout WHEN it finally NAKs the resent HELLO hash_mismatch with no
+    DEVICE_INFO (what the firmware does) THEN the refusal still names the board's hash."""
+    core, peer = LinkCore(), Peer()
+    core.open(0.0)
+    peer.sent(core)
+    boot = wire.DeviceInfo(
+        request_id=0,
+        protocol_version=wire.PROTOCOL_VERSION,
+        definition_hash=wire.DEFINITION_HASH ^ 0x5A5A5A5A,
+        reset_cause=wire.ResetCause.EXTERNAL,
+        board_name="other",
+    )
+    core.receive(peer.frame(boot), 0.01)
+    (after_boot,) = peer.sent(core)
+    core.tick(0.01 + core.settings.handshake_timeout_s + 0.01)
+    (retry,) = peer.sent(core)
+    assert isinstance(retry, wire.Hello) and retry.request_id != after_boot.request_id
+    nak = wire.Nak(
+        request_id=retry.request_id,
+        command_id=wire.MsgId.HELLO,
+        result=wire.ResultCode.HASH_MISMATCH,
+        field_index=2,
+    )
+    core.receive(peer.frame(nak), 0.6)
+    assert core.state is LinkState.REFUSED and core.refusal is not None
+    assert core.refusal.board_hash == wire.DEFINITION_HASH ^ 0x5A5A5A5A
+    assert core.refusal.host_hash == wire.DEFINITION_HASH
+
+
+def test_frame_sequence_gap_is_counted_and_reported() -> None:
+    """GIVEN a connected core WHEN one board frame is lost on the wire (its seq skipped) and later
+    telemetry skips two windows THEN link_counters reports one frame sequence gap and two lost windows."""
+    core, peer = LinkCore(LinkSettings(stall_timeout_s=1e9)), Peer()
+    connect(core, peer)
+    for seq in range(3):
+        core.receive(peer.frame(wire.Telemetry(timestamp_us=seq * 1000, sample_seq=seq, channel_mask=1)), 0.1)
+    peer.frame(wire.Status(link_state=wire.LinkState.CONNECTED))  # encoded, never delivered
+    core.receive(peer.frame(wire.Telemetry(timestamp_us=5000, sample_seq=5, channel_mask=1)), 0.2)
+    counters = core.link_counters()
+    assert counters["sequence_gaps"] == 1 and counters["telemetry_lost"] == 2
+    assert counters["telemetry_frames"] == 4

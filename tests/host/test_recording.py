@@ -18,7 +18,7 @@ from pnav.board_profile import BoardProfile, load_board_profile
 from pnav.clock import ManualClock
 from pnav.jetson.sources import JetsonPower
 from pnav.power import BoardSample, PowerMeter
-from pnav.recording import open_recorder
+from pnav.recording import FaultRecord, open_recorder
 from pnav.recording.bag import BagRecorder
 
 VALUES = {0: 1500, 1: 3000, 2: 1200, 3: 1400, 4: 24100, 5: 12050, 6: 19480, 7: 5020}
@@ -46,7 +46,7 @@ def record(profile: BoardProfile, bag: Path | None, rrd: Path | None, count: int
             stamp_ns = int(clock.now_s() * 1e9)
             recorder.power(stamp_ns, sample, meter.snapshot(clock.now_s(), with_stats=False))
             if seq == count // 2:
-                recorder.fault(stamp_ns, sample.timestamp_us, "overcurrent", 0, 5200, 0b1110, 1)
+                recorder.fault(stamp_ns, FaultRecord(sample.timestamp_us, "overcurrent", 0, 5200, 0b1110, 1))
                 recorder.jetson(stamp_ns, JetsonPower("tegrastats", {"GPU": 930.0, "CPU": 2943.0}))
                 recorder.link_stats(stamp_ns, {"frames_ok": seq, "sequence_gaps": 0})
 

@@ -6,10 +6,11 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pnav.jetson.reader import TegrastatsReader, TegrastatsSource
 
@@ -102,6 +103,25 @@ def test_constructed_thor_jetpack7() -> None:
     ]
 
 
+def test_constructed_orin_nx_jetpack6_engines_off() -> None:
+    """GIVEN an Orin NX line (JetPack 6: one GPC, NVENC/NVDEC/NVJPG/OFA `off`, lower-case sensors)
+    WHEN parsed THEN the engines are offline (not 0 %), the offline GPU sensor is None, and the rails
+    are the NX names in mW."""
+    sample = parse_line(sample_lines(CONSTRUCTED)[6])
+    assert sample.gpu is not None and sample.gpu.freqs_mhz == (305.0,) and sample.gpu.load_pct == 0.0
+    for name in ("NVENC", "NVDEC", "NVJPG", "NVJPG1", "VIC", "OFA"):
+        assert sample.engines[name].online is False and sample.engines[name].load_pct is None
+    assert sample.engines["APE"].freqs_mhz == (200.0,)
+    assert sample.temperatures_c["soc2"] == 44.25 and sample.temperatures_c["gpu"] is None
+    assert {name: rail.current_mw for name, rail in sample.rails.items()} == {
+        "VDD_IN": 4565.0,
+        "VDD_CPU_GPU_CV": 565.0,
+        "VDD_SOC": 1412.0,
+    }
+    assert [core.online for core in sample.cpu_cores] == [True] * 4 + [False] * 2
+    assert (sample.ram_used_mb, sample.swap_total_mb) == (3066.0, 3810.0) and sample.unknown == ()
+
+
 def test_paper_line_with_spaces_inside_brackets() -> None:
     """GIVEN the paper's line (spaces after the commas in CPU [...]) WHEN parsed THEN all 8 cores are read."""
     sample = parse_line(sample_lines(CONSTRUCTED)[5])
@@ -131,7 +151,7 @@ def test_parse_lines_counts_parsed_and_skipped() -> None:
     counters = ParseCounters()
     lines = REAL.read_text().splitlines() + CONSTRUCTED.read_text().splitlines()
     samples = list(parse_lines(lines, counters))
-    assert counters.parsed == len(samples) == 4 + 6
+    assert counters.parsed == len(samples) == 4 + 7
     assert counters.skipped == 2 and counters.last_error is not None
 
 
@@ -152,10 +172,10 @@ def test_cli_json_one_object_per_line_then_summary() -> None:
     result = run_pnav("tegrastats", str(CONSTRUCTED), "--json")
     assert result.returncode == 0, result.stderr
     objects = [json.loads(line) for line in result.stdout.splitlines()]
-    assert objects[-1]["summary"]["lines_parsed"] == 6
+    assert objects[-1]["summary"]["lines_parsed"] == 7
     assert objects[-1]["summary"]["lines_skipped"] == 2
     samples = [obj for obj in objects[:-1] if "skipped" not in obj]
-    assert len(samples) == 6 and len(objects) == 6 + 2 + 1
+    assert len(samples) == 7 and len(objects) == 7 + 2 + 1
     assert samples[3]["rails"]["VIN"] == {"current_mw": 124486.0, "average_mw": 36487.0, "peak_mw": 124486.0}
     assert samples[0]["cpu"][1] == {"index": 1, "online": False, "load_pct": None, "freq_mhz": None}
 
@@ -177,9 +197,11 @@ def test_cli_missing_file_is_one_line_exit_2(tmp_path: Path) -> None:
 
 def test_reader_runs_the_binary_with_interval(tmp_path: Path) -> None:
     """GIVEN a tegrastats executable WHEN the reader runs it with --interval 20
-    THEN samples arrive, the malformed line is counted, and close() stops the process."""
+    THEN it was started with that interval, samples arrive, the malformed line is counted, and close()
+    stops the process."""
     with TegrastatsReader(interval_ms=20, executable=fake_tegrastats(tmp_path)) as reader:
         assert reader.wait_for_samples(8, timeout_s=10.0)
+        assert (tmp_path / "args.txt").read_text().split() == ["--interval", "20"]
         assert reader.counters.skipped >= 1
         latest = reader.latest()
         assert latest is not None and latest.rails
@@ -191,12 +213,15 @@ def test_tegrastats_source_reads_rails(tmp_path: Path) -> None:
     source = TegrastatsSource(interval_ms=20, executable=fake_tegrastats(tmp_path))
     try:
         assert source.reader.wait_for_samples(1, timeout_s=10.0)
-        deadline = time.monotonic() + 5.0
         power = source.read()
-        while power is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-            power = source.read()
         assert power is not None and power.source == "tegrastats" and power.total_mw > 0
+        # The newest sample is one of the real lines the executable prints, converted rail by rail.
+        lines = [parse_line(line).rails for line in sample_lines(REAL)]
+        assert any(
+            power.rails_mw == {name: rail.current_mw for name, rail in rails.items()}
+            and power.average_mw == {name: rail.average_mw for name, rail in rails.items()}
+            for rails in lines
+        )
     finally:
         source.close()
 
@@ -218,3 +243,49 @@ def test_cli_text_rows() -> None:
     lines = result.stdout.splitlines()
     assert len(lines) == 4 + 1 and lines[-1] == "parsed 4, skipped 0"
     assert "total=2116mW" in lines[0] and "gpu=0%" in lines[0]
+
+
+TOKENS = [
+    "RAM",
+    "SWAP",
+    "CPU",
+    "GR3D_FREQ",
+    "EMC_FREQ",
+    "VDD_IN",
+    "APE",
+    "off",
+    "[1%@729,off]",
+    "[0%,5%]@2601",
+    "[,]",
+    "[]@x",
+    "0%@[0,0]",
+    "@[1574,x]",
+    "150%@76",
+    "12/34MB",
+    "5/5/5mW",
+    "5mW/",
+    "/",
+    "cpu@-256C",
+    "tj@41.5C/42C",
+    "@",
+    "%",
+    "-",
+    "1e9",
+    "(lfb 1x4MB)",
+    "08-08-2026",
+    "21:00:39",
+]
+
+
+@settings(max_examples=300)
+@given(st.lists(st.one_of(st.sampled_from(TOKENS), st.text(max_size=8)), max_size=14))
+def test_any_line_parses_or_raises_malformed_only(tokens: list[str]) -> None:
+    """GIVEN any line made of tegrastats-like tokens and random text WHEN parsed THEN it is a sample or
+    a MalformedLineError (what readers count and skip), never another exception, and a sample always
+    serialises to the JSON that `pnav tegrastats --json` prints."""
+    line = " ".join(tokens)
+    try:
+        sample = parse_line(line)
+    except MalformedLineError:
+        return
+    assert json.loads(json.dumps(sample.to_json(), allow_nan=False))["unknown"] == list(sample.unknown)

@@ -7,7 +7,7 @@ followed by 0x00 and a probe frame, WHEN fed to one long-lived decoder THEN noth
 frame re-encodes to exactly its bytes, an authentic frame is delivered exactly when the independent
 reference decoder of protocol/gen_vectors.py accepts its payload, the probe after every input is decoded,
 and corrupted frames are accepted no more often than a 16-bit CRC allows. The default run uses 50,000 inputs;
-the `slow` test runs 1,000,000 when PNAV_SLOW_TESTS=1 (about 2 minutes), and `make bench` reports a
+the `slow` test runs 1,000,000 when PNAV_SLOW_TESTS=1 (about a minute), and `make bench` reports a
 1,000,000-input run too.
 """
 
@@ -141,6 +141,6 @@ def test_fuzz_50k() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(os.environ.get("PNAV_SLOW_TESTS") != "1", reason="set PNAV_SLOW_TESTS=1 (about 2 min)")
+@pytest.mark.skipif(os.environ.get("PNAV_SLOW_TESTS") != "1", reason="set PNAV_SLOW_TESTS=1 (about 1 min)")
 def test_fuzz_1m() -> None:
     check(fuzz(1_000_000, seed=20261214))

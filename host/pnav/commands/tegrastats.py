@@ -60,25 +60,18 @@ def _text_row(sample: Any) -> str:
 
 
 def emit(lines: Iterable[str], out: TextIO, as_json: bool, count: int = 0) -> dict[str, Any]:
-    from pnav.jetson.tegrastats import MalformedLineError, ParseCounters, is_comment, parse_line
+    from pnav.jetson.tegrastats import ParseCounters, TegrastatsSample, iter_parsed
 
     counters = ParseCounters()
-    for number, line in enumerate(lines, start=1):
-        if is_comment(line):
-            continue
-        try:
-            sample = parse_line(line)
-        except MalformedLineError as error:
-            counters.skipped += 1
-            counters.last_error = str(error)
+    for number, result in iter_parsed(lines, counters):
+        if not isinstance(result, TegrastatsSample):
             if as_json:
-                out.write(json.dumps({"line": number, "skipped": str(error)}) + "\n")
+                out.write(json.dumps({"line": number, "skipped": str(result)}) + "\n")
             continue
-        counters.parsed += 1
         if as_json:
-            out.write(json.dumps({"line": number, **sample.to_json()}) + "\n")
+            out.write(json.dumps({"line": number, **result.to_json()}) + "\n")
         else:
-            out.write(f"{number:6d} {_text_row(sample)}\n")
+            out.write(f"{number:6d} {_text_row(result)}\n")
         if count and counters.parsed >= count:
             break
     summary = {"summary": counters.to_json()}

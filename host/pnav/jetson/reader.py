@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pnav.errors import PnavError
 from pnav.jetson.sources import JetsonPower
-from pnav.jetson.tegrastats import MalformedLineError, ParseCounters, TegrastatsSample, is_comment, parse_line
+from pnav.jetson.tegrastats import ParseCounters, TegrastatsSample, iter_parsed
 
 # JetPack installs tegrastats in /usr/bin; some older L4T releases left it in the home folder.
 TEGRASTATS_CANDIDATES = ("tegrastats", "/usr/bin/tegrastats", "/home/nvidia/tegrastats")
@@ -97,22 +97,14 @@ class TegrastatsReader:
 
     def _pump(self) -> None:
         assert self._process.stdout is not None
-        for line in self._process.stdout:
-            if is_comment(line):
-                continue
-            try:
-                sample = parse_line(line)
-            except MalformedLineError as error:
-                with self._lock:
-                    self.counters.skipped += 1
-                    self.counters.last_error = str(error)
+        for _, result in iter_parsed(self._process.stdout, self.counters):
+            if not isinstance(result, TegrastatsSample):
                 continue
             with self._lock:
-                self.counters.parsed += 1
-                self._latest = sample
+                self._latest = result
                 self._new_sample.notify_all()
             if self._on_sample is not None:
-                self._on_sample(sample)
+                self._on_sample(result)
 
     def latest(self) -> TegrastatsSample | None:
         with self._lock:

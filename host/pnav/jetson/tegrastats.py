@@ -291,16 +291,27 @@ def is_comment(line: str) -> bool:
     return not stripped or stripped.startswith("#")
 
 
-def parse_lines(lines: Iterable[str], counters: ParseCounters) -> Iterator[TegrastatsSample]:
-    """Parse a stream of lines, counting the parsed and the skipped (malformed) ones."""
-    for line in lines:
+def iter_parsed(
+    lines: Iterable[str], counters: ParseCounters
+) -> Iterator[tuple[int, TegrastatsSample | MalformedLineError]]:
+    """(line number, sample or the error of a malformed line) for each line that is not a comment;
+    counts the parsed and the skipped ones as it goes."""
+    for number, line in enumerate(lines, start=1):
         if is_comment(line):
             continue
         try:
             sample = parse_line(line)
-        except (MalformedLineError, ValueError) as error:
+        except MalformedLineError as error:
             counters.skipped += 1
             counters.last_error = str(error)
+            yield number, error
             continue
         counters.parsed += 1
-        yield sample
+        yield number, sample
+
+
+def parse_lines(lines: Iterable[str], counters: ParseCounters) -> Iterator[TegrastatsSample]:
+    """Parse a stream of lines, counting the parsed and the skipped (malformed) ones."""
+    for _, result in iter_parsed(lines, counters):
+        if isinstance(result, TegrastatsSample):
+            yield result

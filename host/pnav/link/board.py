@@ -112,6 +112,15 @@ class Board:
         self.core.open(self.clock.now_s())
         self._flush()
 
+    def start(self) -> None:
+        """Open the port, or if it cannot be opened now, keep retrying with backoff from poll() (what a
+        daemon started before the board was plugged in wants); last_error says why it is not open."""
+        try:
+            self.open()
+        except PortError as error:
+            self.last_error = str(error)
+            self._schedule_reopen(self.clock.now_s())
+
     def connect(self, timeout_s: float = 5.0) -> BoardInfo:
         if self.transport is None:
             self.open()
@@ -134,13 +143,23 @@ class Board:
     def refusal_error(self) -> HashMismatchError:
         refusal = self.core.refusal
         assert refusal is not None
-        board_hash = "unknown" if refusal.board_hash is None else f"0x{refusal.board_hash:08X}"
-        return HashMismatchError(
-            f"the board on {self.port} speaks another protocol definition (board hash {board_hash}, "
-            f"host hash 0x{refusal.host_hash:08X}, board version {refusal.board_version}, "
-            f"host version {refusal.host_version})",
+        host = f"host hash 0x{refusal.host_hash:08X}, host version {refusal.host_version}"
+        fix = (
             "flash the firmware built from this pnav checkout (`make firmware`, then flash it), "
-            "or install the pnav that matches the board",
+            "or install the pnav that matches the board"
+        )
+        if refusal.board_hash is not None:
+            board = f"board hash 0x{refusal.board_hash:08X}, board version {refusal.board_version}"
+        elif refusal.board_version is not None:
+            board = f"board hash unknown, board version {refusal.board_version}"
+        else:
+            # The firmware NAKs a HELLO with a foreign hash without a DEVICE_INFO; it tells its hash only
+            # in the boot announcement, which a DTR reset at open (a real Mega) provokes.
+            board = "board hash not told (it announces it at boot)"
+            fix += "; to see the board's hash, reset the board while pnav connects"
+        what = "protocol version" if refusal.reason == "protocol version mismatch" else "protocol definition"
+        return HashMismatchError(
+            f"the board on {self.port} speaks another {what} ({board}; {host})", fix
         )
 
     def close(self) -> None:

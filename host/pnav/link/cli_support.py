@@ -18,8 +18,10 @@ def add_board_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def open_board(args: argparse.Namespace, clock: Any = None) -> Any:
-    """Load the profile (errors first, before any port is touched), open the port and handshake."""
+def open_board(args: argparse.Namespace, clock: Any = None, *, wait: bool = False) -> Any:
+    """Load the profile (errors first, before any port is touched), open the port and handshake.
+    With wait, a port that cannot be opened yet and a board that does not answer yet are not errors:
+    the Board keeps trying with backoff while the caller polls it."""
     from pnav.board_profile import load_board_profile
     from pnav.clock import MonotonicClock
     from pnav.errors import PnavError
@@ -29,6 +31,9 @@ def open_board(args: argparse.Namespace, clock: Any = None) -> Any:
         raise PnavError(f"--connect-timeout {args.connect_timeout} is not positive", "give seconds, e.g. 5")
     profile = load_board_profile(args.profile)
     board = Board(args.port, profile, clock or MonotonicClock())
+    if wait:
+        board.start()
+        return board
     try:
         board.connect(timeout_s=args.connect_timeout)
     except BaseException:

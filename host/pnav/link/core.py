@@ -3,7 +3,9 @@ and events. It owns no clock, no port and no thread, so the same code runs on th
 
 States: disconnected -> handshaking (HELLO; DEVICE_INFO, CHANNEL_INFO*, RELAY_INFO*, ACK) -> configuring
 (the stream configuration and any setup commands) -> connected (heartbeats, commands) . A board whose
-definition hash or protocol version differs is refused (state refused, no more traffic). A board reset
+definition hash or protocol version differs is refused (state refused, no more traffic); a board of
+another protocol version cannot be decoded at all, so a HELLO unanswered while frames of another version
+arrive (decoder bad_version) is that refusal too. A board reset
 (DEVICE_INFO with request_id 0, sample_seq going backwards, or STATUS saying it is not connected) starts a
 new handshake, which re-applies the stream configuration. Silence for stall_timeout_s, or a command
 unanswered after its retries, reports the link as lost: the driver then reopens the port with backoff.
@@ -198,6 +200,10 @@ class LinkCore:
         self._hello_id = 0
         self._hello_deadline_s = 0.0
         self._device: Any = None
+        # The boot announcement (DEVICE_INFO, request_id 0): the board's hash for a refusal even when
+        # it NAKs a HELLO without answering DEVICE_INFO first.
+        self._boot_device: Any = None
+        self._bad_version_at_hello = 0
         self._channels: dict[int, Any] = {}
         self._relays: dict[int, Any] = {}
         self._last_heartbeat_s = -1e9
@@ -213,6 +219,7 @@ class LinkCore:
         if self._opened_once:
             self.counters.reconnects += 1
         self._opened_once = True
+        self._boot_device = None
         self.decoder.reset()
         self.decoder.reset_sequence()
         self._last_rx_s = now_s
@@ -247,6 +254,10 @@ class LinkCore:
             return
         if state is LinkState.HANDSHAKING:
             if now_s >= self._hello_deadline_s:
+                board_version = self.decoder.last_bad_version
+                if self.decoder.counters.bad_version > self._bad_version_at_hello and board_version is not None:
+                    self._refuse("protocol version mismatch", board_version=board_version)
+                    return
                 self._send_hello(now_s)
             return
         if now_s - self._last_rx_s > self.settings.stall_timeout_s:
@@ -324,6 +335,7 @@ class LinkCore:
 
     def _send_hello(self, now_s: float) -> None:
         self._hello_id = self._request_id()
+        self._bad_version_at_hello = self.decoder.counters.bad_version
         self._device = None
         self._channels = {}
         self._relays = {}
@@ -346,12 +358,14 @@ class LinkCore:
     def _lost(self, now_s: float, reason: str) -> None:
         self.close(now_s, reason)
 
-    def _refuse(self, reason: str) -> None:
-        device = self._device
+    def _refuse(self, reason: str, board_version: int | None = None) -> None:
+        device = self._device if self._device is not None else self._boot_device
+        if board_version is None and device is not None:
+            board_version = device.protocol_version
         self.refusal = Refused(
             board_hash=None if device is None else device.definition_hash,
             host_hash=wire.DEFINITION_HASH,
-            board_version=None if device is None else device.protocol_version,
+            board_version=board_version,
             host_version=wire.PROTOCOL_VERSION,
             reason=reason,
         )
@@ -470,10 +484,9 @@ class LinkCore:
     def _device_info(self, message: Any, now_s: float) -> None:
         if self.state is LinkState.HANDSHAKING:
             if message.request_id == 0:
-                # The board has just booted (e.g. the port's DTR reset it): ask again at once. Its
-                # identity is kept for the refusal message should it NAK the HELLO without one.
+                # The board has just booted (e.g. the port's DTR reset it): ask again at once.
+                self._boot_device = message
                 self._send_hello(now_s)
-                self._device = message
                 return
             if message.request_id != self._hello_id:
                 return
@@ -483,6 +496,7 @@ class LinkCore:
             elif message.protocol_version != wire.PROTOCOL_VERSION:
                 self._refuse("protocol version mismatch")
         elif message.request_id == 0:
+            self._boot_device = message
             self._board_reset(now_s, int(message.reset_cause), "the board announced a restart")
 
     def _answer(self, msg_id: int, message: Any, now_s: float) -> None:

@@ -4,7 +4,9 @@ Start-up per drive: NMT pre-operational, configuration by SDO (heartbeat produce
 acceleration ramps, PDO mapping: RPDO1 controlword + target velocity, TPDO1 statusword + velocity actual +
 current actual, TPDO2 mode display + error code, both TPDOs cyclic), NMT operational. Enabling walks the 402
 state machine with the controlword in RPDO1, watching the statusword in TPDO1. Heartbeats and EMCY messages
-are consumed. Optionally every frame, sent and received, is logged with python-can's BLF or ASC logger.
+are consumed; a boot-up message from a configured drive marks it restarted (its settings are gone), and the
+next enable configures it again. Optionally every frame, sent and received, is logged with python-can's BLF
+or ASC logger.
 """
 
 from __future__ import annotations
@@ -229,7 +231,8 @@ class Cia402Backend(MotorBackend):
             tpdo.event_timer = period_ms
             tpdo.enabled = True
             tpdo.save()
-            tpdo.add_callback(self._on_tpdo)
+            if self._on_tpdo not in tpdo.callbacks:  # a restarted drive is configured again
+                tpdo.add_callback(self._on_tpdo)
 
     # -- bus callbacks (notifier thread) ------------------------------------------------------------
 

@@ -69,8 +69,9 @@ class CanConfig:
             channel=section.get_str("channel"),
             bitrate=section.get_int("bitrate", minimum=10000, maximum=1000000, unit="bit/s"),
             heartbeat_period_ms=heartbeat_period_ms,
+            # A consumer time under two producer periods reports a healthy drive lost at the first jitter.
             heartbeat_timeout_ms=section.get_int(
-                "heartbeat_timeout_ms", minimum=heartbeat_period_ms + 1, maximum=60000, unit="ms"
+                "heartbeat_timeout_ms", minimum=2 * heartbeat_period_ms, maximum=60000, unit="ms"
             ),
             command_timeout_ms=section.get_int("command_timeout_ms", minimum=20, maximum=10000, unit="ms"),
             tpdo_period_ms=section.get_int("tpdo_period_ms", 20, minimum=1, maximum=1000, unit="ms"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -10,21 +11,24 @@ from pnav.jetson.sources import JetsonPower
 from pnav.power.meter import BoardSample, PowerSnapshot
 
 
+@dataclass(frozen=True)
+class FaultRecord:
+    """A FAULT event of the board as recorded (kind: the FaultKind name in lower case)."""
+
+    device_timestamp_us: int
+    kind: str
+    channel: int
+    value_milli: int
+    relay_state: int
+    fault_flags: int
+
+
 class RecordingSink(Protocol):
     def power(self, stamp_ns: int, sample: BoardSample, snapshot: PowerSnapshot) -> None: ...
 
     def relays(self, stamp_ns: int, relay_state: int) -> None: ...
 
-    def fault(
-        self,
-        stamp_ns: int,
-        device_timestamp_us: int,
-        kind: str,
-        channel: int,
-        value_milli: int,
-        relay_state: int,
-        fault_flags: int,
-    ) -> None: ...
+    def fault(self, stamp_ns: int, fault: FaultRecord) -> None: ...
 
     def link_stats(self, stamp_ns: int, counters: Mapping[str, int]) -> None: ...
 
@@ -49,18 +53,9 @@ class Recorder:
         for sink in self.sinks:
             sink.relays(stamp_ns, relay_state)
 
-    def fault(
-        self,
-        stamp_ns: int,
-        device_timestamp_us: int,
-        kind: str,
-        channel: int,
-        value_milli: int,
-        relay_state: int,
-        fault_flags: int,
-    ) -> None:
+    def fault(self, stamp_ns: int, fault: FaultRecord) -> None:
         for sink in self.sinks:
-            sink.fault(stamp_ns, device_timestamp_us, kind, channel, value_milli, relay_state, fault_flags)
+            sink.fault(stamp_ns, fault)
 
     def link_stats(self, stamp_ns: int, counters: Mapping[str, int]) -> None:
         for sink in self.sinks:

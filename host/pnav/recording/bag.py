@@ -27,6 +27,7 @@ from typing import Any
 from pnav.errors import PnavError
 from pnav.jetson.sources import JetsonPower
 from pnav.power.meter import BoardSample, PowerSnapshot
+from pnav.recording import FaultRecord
 
 MSG_DIR = Path(__file__).resolve().parent / "msg"
 MSG_PACKAGE = "pnav_msgs"
@@ -241,24 +242,15 @@ class BagRecorder:
 
         return np.array(values, dtype=np.bool_)
 
-    def fault(
-        self,
-        stamp_ns: int,
-        device_timestamp_us: int,
-        kind: str,
-        channel: int,
-        value_milli: int,
-        relay_state: int,
-        fault_flags: int,
-    ) -> None:
+    def fault(self, stamp_ns: int, fault: FaultRecord) -> None:
         message = self.typestore.types[f"{MSG_PACKAGE}/msg/BoardFault"](
             header=self._header(stamp_ns),
-            device_timestamp_us=device_timestamp_us,
-            kind=kind,
-            channel=channel,
-            value_milli=value_milli,
-            relay_state=relay_state,
-            fault_flags=fault_flags,
+            device_timestamp_us=fault.device_timestamp_us,
+            kind=fault.kind,
+            channel=fault.channel,
+            value_milli=fault.value_milli,
+            relay_state=fault.relay_state,
+            fault_flags=fault.fault_flags,
         )
         self._write("/pdms/faults", f"{MSG_PACKAGE}/msg/BoardFault", stamp_ns, message)
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from pnav.errors import PnavError
 from pnav.jetson.sources import JetsonPower
 from pnav.power.meter import BoardSample, PowerSnapshot
+from pnav.recording import FaultRecord
 
 APPLICATION_ID = "pnav"
 
@@ -39,6 +40,8 @@ class RrdRecorder:
         self.closed = False
 
     def _set_time(self, stamp_ns: int, device_timestamp_us: int | None = None) -> None:
+        # Time set on a stream persists: a record without a device time must not inherit the last one.
+        self.stream.reset_time()
         self.stream.set_time("host_time", duration=stamp_ns / 1e9)
         if device_timestamp_us is not None:
             self.stream.set_time("device_time", duration=device_timestamp_us / 1e6)
@@ -80,20 +83,11 @@ class RrdRecorder:
         for index, name in self.relay_names.items():
             self.stream.log(f"relays/{name}", self._rr.Scalars(float(relay_state >> index & 1)))
 
-    def fault(
-        self,
-        stamp_ns: int,
-        device_timestamp_us: int,
-        kind: str,
-        channel: int,
-        value_milli: int,
-        relay_state: int,
-        fault_flags: int,
-    ) -> None:
-        self._set_time(stamp_ns, device_timestamp_us)
+    def fault(self, stamp_ns: int, fault: FaultRecord) -> None:
+        self._set_time(stamp_ns, fault.device_timestamp_us)
         text = (
-            f"{kind} channel={channel} value_milli={value_milli} relay_state=0x{relay_state:02x} "
-            f"fault_flags=0x{fault_flags:04x}"
+            f"{fault.kind} channel={fault.channel} value_milli={fault.value_milli} "
+            f"relay_state=0x{fault.relay_state:02x} fault_flags=0x{fault.fault_flags:04x}"
         )
         self.stream.log("faults", self._rr.TextLog(text, level="WARN"))
 

@@ -10,8 +10,8 @@ uint16_t SampleRing::take_overruns() {
 
 uint32_t mean_q4(const ChannelWindow& window) {
   uint16_t count = window.count;
-  if (count == 0) return 0;
-  if ((count & (count - 1)) == 0) {  // 1, 2, 4, ... 64 samples: a shift, no division
+  if (count <= 1) return window.sum << 4;  // the 1 kHz case: one conversion per window
+  if ((count & (count - 1)) == 0) {        // 1, 2, 4, ... 64 samples: a shift, no division
     uint8_t shift = 0;
     while ((1u << shift) < count) shift++;
     return ((window.sum << 4) + (count >> 1)) >> shift;

@@ -61,7 +61,15 @@ class ChannelConverter {
  private:
   // Round half away from zero so that symmetric readings stay symmetric.
   static int32_t round_q12(int32_t product) {
-    return product >= 0 ? (product + 2048) >> 12 : -((-product + 2048) >> 12);
+    return product >= 0 ? shift_right_12(product + 2048) : -shift_right_12(-product + 2048);
+  }
+  // x >> 12 for x >= 0 as a byte move and four bit shifts: avr-gcc otherwise loops twelve times.
+  static int32_t shift_right_12(int32_t x) {
+    uint32_t bytes = static_cast<uint32_t>(x) >> 8;
+#if defined(__AVR__)
+    __asm__("" : "+r"(bytes));  // keeps the compiler from folding the two shifts back into one
+#endif
+    return static_cast<int32_t>(bytes >> 4);
   }
   int32_t zero_q4_;
   int32_t scale_q8_;
