@@ -74,7 +74,7 @@ format: setup
 test: setup test-prereqs test-native test-python lint
 
 bench: setup bench-prereqs
-	$(PY) tests/bench/run.py --out $(BUILD)/bench
+	PNAV_BUILD_DIR=$(abspath $(BUILD)) $(PY) tests/bench/run.py --out $(BUILD)/bench
 
 clean:
 	rm -rf $(BUILD)
