@@ -142,22 +142,37 @@ def test_bag_cut_short_by_a_crash_still_opens(tmp_path: Path) -> None:
 
 
 def test_rrd_passes_rerun_verify(tmp_path: Path, profile: BoardProfile) -> None:
-    """GIVEN a recording with telemetry, a fault and Jetson rails WHEN saved as .rrd
-    THEN `rerun rrd verify` accepts the file."""
+    """GIVEN a recording with telemetry, a fault, Jetson rails and link counters WHEN saved as .rrd
+    THEN `rerun rrd verify` accepts the file and `rerun rrd stats` lists every entity: power, current and
+    voltage per rail, the totals, each relay, the faults, the Jetson's rails and the link counters."""
     rrd = tmp_path / "run.rrd"
     record(profile, None, rrd, 1200)
     assert rrd.stat().st_size > 1000
     env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path / "config"), XDG_DATA_HOME=str(tmp_path / "data"))
     rerun = Path(sys.executable).parent / "rerun"
-    result = subprocess.run(
-        [str(rerun), "rrd", "verify", str(rrd)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=env,
-        check=False,
-    )
-    assert result.returncode == 0, result.stdout + result.stderr
+
+    def run_rrd(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [str(rerun), "rrd", *args, str(rrd)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=env,
+            check=False,
+        )
+
+    verify = run_rrd("verify")
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    stats = run_rrd("stats")
+    assert stats.returncode == 0, stats.stderr
+    section = stats.stdout.split("Num chunks per entity", 1)[1].split("\n\n", 1)[0]
+    entities = {line.split(":")[0] for line in section.splitlines() if line.startswith("/")}
+    rails = [rail.name for rail in profile.rails]
+    expected = {f"/{kind}/{rail}" for kind in ("current", "voltage") for rail in rails}
+    expected |= {f"/power/rails/{rail}" for rail in rails} | {"/power/total", "/energy/total", "/faults"}
+    expected |= {f"/relays/{relay.name}" for relay in profile.relays}
+    expected |= {"/jetson/GPU", "/jetson/CPU", "/link/frames_ok", "/link/sequence_gaps"}
+    assert entities == expected
 
 
 def test_rrd_and_bag_together(tmp_path: Path, profile: BoardProfile) -> None:
