@@ -51,12 +51,12 @@ $(VENV_STAMP): pyproject.toml $(SETUP_STAMP)
 	@touch $@
 
 # Native C++: protocol codec tests, firmware library tests, the simavr harness.
-test-native: setup
+test-native: setup test-prereqs
 	cmake -S . -B $(NATIVE_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
 	cmake --build $(NATIVE_BUILD)
 	cd $(NATIVE_BUILD) && ctest --output-on-failure
 
-test-python: setup
+test-python: setup test-prereqs
 	$(PY) -m pytest
 
 lint: setup

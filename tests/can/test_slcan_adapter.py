@@ -104,11 +104,31 @@ def test_raw_commands_in_one_write_and_frames_only_while_open(bus_side: BusSide)
         os.write(fd, b"t20\r")
         assert b"\a" in read_until(fd, b"\a")
         os.write(fd, b"C\r")
-        read_until(fd, b"\r", 0.3)
+        assert read_until(fd, b"\r").endswith(b"\r")  # the adapter acknowledged the close
+        assert not adapter.is_open
         forwarded = adapter.frames_to_host
         node.send(can.Message(arbitration_id=0x183, data=b"\x04", is_extended_id=False))
         settle(bus_side.channel)
         assert adapter.frames_to_host == forwarded
+    finally:
+        os.close(fd)
+
+
+def test_a_host_that_stops_reading_makes_the_adapter_drop_frames_not_block_the_bus(bus_side: BusSide) -> None:
+    """GIVEN a client that opened the channel and then reads nothing WHEN far more bus frames arrive than the
+    pty can buffer THEN the adapter keeps taking them off the bus (the channel settles), forwards what fits,
+    and counts every other one as dropped."""
+    adapter, node = bus_side.adapter, bus_side.node
+    fd = os.open(adapter.path, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(fd, b"O\r")
+        assert read_until(fd, b"\r") == b"\r" and adapter.is_open
+        frames = 5000  # 5000 * 22 bytes of slcan text: well beyond a pty's buffer
+        for number in range(frames):
+            node.send(can.Message(arbitration_id=0x180 + number % 4, data=bytes(8), is_extended_id=False))
+        settle(bus_side.channel)
+        assert adapter.frames_dropped > 0
+        assert adapter.frames_to_host + adapter.frames_dropped == frames
     finally:
         os.close(fd)
 

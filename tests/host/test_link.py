@@ -5,6 +5,7 @@ Lock-step: the Board's clock advances the fake board, so every run is determinis
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import subprocess
@@ -126,14 +127,14 @@ def test_reconnect_after_unplug_with_backoff(fake: FakeBoard, profile: BoardProf
         assert board.meter.samples >= windows + 45
         assert board.core.counters.reconnects == 1
         assert fake.executed["CONFIGURE_STREAM"] >= 2
-    delays_s = [later - earlier for earlier, later in zip(attempts_s[1:], attempts_s[2:])]
+    delays_s = [later - earlier for earlier, later in itertools.pairwise(attempts_s[1:])]
     assert len(delays_s) >= 4, attempts_s
     # attempts_s[1] is the first retry after the drop: the delays that follow are the 2nd, 3rd, ...
     expected_s = [
         min(backoff.max_s, backoff.initial_s * backoff.factor ** (n + 1)) for n in range(len(delays_s))
     ]
     # Each retry waits its backoff delay, and at most one poll period longer.
-    for delay_s, want_s in zip(delays_s, expected_s):
+    for delay_s, want_s in zip(delays_s, expected_s, strict=True):
         assert want_s <= delay_s + 1e-9 <= want_s + board.poll_s + 1e-6, (delays_s, expected_s)
     assert backoff.next_delay_s() == backoff.initial_s  # a good connection reset the backoff
 
@@ -447,7 +448,8 @@ def test_cli_board_with_another_hash_exit_2_with_both_hashes(tmp_path: Path) -> 
 def test_cli_record_wait_for_a_board_plugged_in_later(fake: FakeBoard, tmp_path: Path) -> None:
     """GIVEN `pnav record --wait --out-dir` (what the systemd unit runs) started while the board is
     unplugged WHEN the board is plugged in after the first retry THEN it logs one line saying why it
-    waits, connects, records, and on SIGTERM closes a bag named after its start that AnyReader opens."""
+    waits, connects, records, and on SIGINT (Ctrl-C; test_link_hil.py sends SIGTERM) closes a bag named
+    after its start that AnyReader opens."""
     import queue
     import signal
     import threading
@@ -493,7 +495,7 @@ def test_cli_record_wait_for_a_board_plugged_in_later(fake: FakeBoard, tmp_path:
                     metadata = json.loads((bags[0] / "metadata.yaml").read_text())
                     checkpointed = metadata["rosbag2_bagfile_information"]["message_count"]
         finally:
-            process.send_signal(signal.SIGTERM)
+            process.send_signal(signal.SIGINT)
             stdout, _ = process.communicate(timeout=30)
             reader.join(timeout=30)
     assert process.returncode == 0, "".join(lines)

@@ -158,9 +158,7 @@ class Board:
             board = "board hash not told (it announces it at boot)"
             fix += "; to see the board's hash, reset the board while pnav connects"
         what = "protocol version" if refusal.reason == "protocol version mismatch" else "protocol definition"
-        return HashMismatchError(
-            f"the board on {self.port} speaks another {what} ({board}; {host})", fix
-        )
+        return HashMismatchError(f"the board on {self.port} speaks another {what} ({board}; {host})", fix)
 
     def close(self) -> None:
         if self.transport is not None:

@@ -255,7 +255,10 @@ class LinkCore:
         if state is LinkState.HANDSHAKING:
             if now_s >= self._hello_deadline_s:
                 board_version = self.decoder.last_bad_version
-                if self.decoder.counters.bad_version > self._bad_version_at_hello and board_version is not None:
+                if (
+                    self.decoder.counters.bad_version > self._bad_version_at_hello
+                    and board_version is not None
+                ):
                     self._refuse("protocol version mismatch", board_version=board_version)
                     return
                 self._send_hello(now_s)
