@@ -354,3 +354,23 @@ def test_host_that_stops_polling_lets_the_board_fail_safe(virtual: Any, profile:
         assert board.wait_until(lambda: board.core.connected and board.core.counters.rehandshakes >= 1, 3.0)
         board.run_for(0.05)
         assert board.relay_states()["motors"] is False
+
+
+def test_other_hash_without_a_boot_announcement_is_still_clear(
+    virtual: Any, profile: BoardProfile, monkeypatch: Any
+) -> None:
+    """GIVEN the real firmware already booted and handshaken (so no boot DEVICE_INFO is coming) WHEN a
+    host of another definition connects THEN the firmware NAKs hash_mismatch without telling its hash,
+    and the one-line error says so, prints the host's hash and how to see the board's (reset it)."""
+    connected_board(virtual, profile).close()
+    host_hash = wire.DEFINITION_HASH ^ 0x00FF00FF
+    monkeypatch.setattr(wire, "DEFINITION_HASH", host_hash)
+    clock = LockstepClock(virtual)
+    board = Board(str(virtual.link_path), profile, clock)
+    clock.board = board
+    with board, pytest.raises(HashMismatchError) as caught:
+        board.connect(timeout_s=5.0)
+    message = str(caught.value)
+    assert board.core.refusal is not None and board.core.refusal.board_hash is None
+    assert f"host hash 0x{host_hash:08X}" in message and "board hash not told" in message
+    assert "\n" not in message and "reset the board" in message and "flash" in message

@@ -12,7 +12,7 @@
 namespace pdms {
 
 constexpr uint8_t kProtocolVersion = 1;
-constexpr uint32_t kDefinitionHash = 0x9263F08FUL;
+constexpr uint32_t kDefinitionHash = 0x1B8E7CE5UL;
 constexpr size_t kHeaderBytes = 3;         // version, msg id, seq
 constexpr size_t kCrcBytes = 2;            // CRC-16/CCITT-FALSE, big-endian
 constexpr size_t kFrameOverheadBytes = 7;  // header, CRC, COBS code byte, delimiter
@@ -195,6 +195,23 @@ constexpr uint8_t bits(ResetCause flag) {
   return static_cast<uint8_t>(flag);
 }
 
+// Where the running configuration came from at boot (DEVICE_INFO.config_source).
+enum class ConfigSource : uint8_t {
+  kEeprom = 0,                 // The EEPROM image passed its version, CRC and range checks.
+  kDefaultsEepromBlank = 1,    // Erased EEPROM (first boot): datasheet defaults.
+  kDefaultsEepromInvalid = 2,  // Wrong layout version, bad CRC or a value out of range: datasheet
+                               // defaults, FAULT eeprom_invalid.
+};
+inline bool is_valid(ConfigSource value) {
+  switch (value) {
+    case ConfigSource::kEeprom:
+    case ConfigSource::kDefaultsEepromBlank:
+    case ConfigSource::kDefaultsEepromInvalid:
+      return true;
+  }
+  return false;
+}
+
 // The board's view of the host link (STATUS.link_state).
 enum class LinkState : uint8_t {
   kWaiting = 0,    // No successful HELLO yet: only HELLO is executed.
@@ -329,11 +346,12 @@ struct DeviceInfo {
   uint8_t firmware_major;
   uint8_t firmware_minor;
   uint8_t firmware_patch;
-  uint32_t build_id;      // First 8 hex digits of the firmware's git commit.
-  uint8_t reset_cause;    // ResetCause bits
-  uint8_t channel_count;  // 0..8
-  uint8_t relay_count;    // 0..8
-  char board_name[13];    // up to 12 printable ASCII characters, NUL terminated
+  uint32_t build_id;           // First 8 hex digits of the firmware's git commit.
+  uint8_t reset_cause;         // ResetCause bits
+  uint8_t channel_count;       // 0..8
+  uint8_t relay_count;         // 0..8
+  char board_name[13];         // up to 12 printable ASCII characters, NUL terminated
+  ConfigSource config_source;  // Since boot; a successful SAVE_CONFIG makes it eeprom.
 };
 
 // CHANNEL_INFO (0x41, board -> host): One entry of the channel table (one frame per channel, after
@@ -599,7 +617,7 @@ constexpr uint8_t kCrcExtraGetConfig = 0x71;
 constexpr uint8_t kCrcExtraSaveConfig = 0xAC;
 constexpr uint8_t kCrcExtraClearFaults = 0x4D;
 constexpr uint8_t kCrcExtraReboot = 0x1C;
-constexpr uint8_t kCrcExtraDeviceInfo = 0x1C;
+constexpr uint8_t kCrcExtraDeviceInfo = 0xB3;
 constexpr uint8_t kCrcExtraChannelInfo = 0x9C;
 constexpr uint8_t kCrcExtraRelayInfo = 0x1B;
 constexpr uint8_t kCrcExtraTelemetry = 0x5F;
@@ -1345,12 +1363,13 @@ inline uint8_t invalid_field(const DeviceInfo& msg) {
   if (msg.channel_count > 8u) return 8;
   if (msg.relay_count > 8u) return 9;
   if (!detail::valid_text(msg.board_name, 12)) return 10;
+  if (!is_valid(msg.config_source)) return 11;
   return kNoField;
 }
 
 inline size_t payload_bytes(const DeviceInfo& msg) {
   (void)msg;
-  return 29u;
+  return 30u;
 }
 
 // Writes one complete frame (COBS, trailing 0x00) of msg into out; returns its length, or 0
@@ -1371,6 +1390,7 @@ inline size_t encode(const DeviceInfo& msg, uint8_t seq, uint8_t* out, size_t ca
   w.u8(msg.channel_count);
   w.u8(msg.relay_count);
   w.text(msg.board_name, 12);
+  w.u8(static_cast<uint8_t>(msg.config_source));
   return w.finish();
 }
 
@@ -1379,7 +1399,7 @@ inline size_t encode(const DeviceInfo& msg, uint8_t seq, uint8_t* out, size_t ca
 inline PayloadStatus decode(const uint8_t* payload, size_t length, DeviceInfo* out,
                             uint8_t* bad_field) {
   if (bad_field != nullptr) *bad_field = kNoField;
-  if (payload == nullptr || length != 29u) return PayloadStatus::kBadLength;
+  if (payload == nullptr || length != 30u) return PayloadStatus::kBadLength;
   detail::Reader r(payload);
   DeviceInfo msg{};
   msg.request_id = r.u16();
@@ -1393,6 +1413,7 @@ inline PayloadStatus decode(const uint8_t* payload, size_t length, DeviceInfo* o
   msg.channel_count = r.u8();
   msg.relay_count = r.u8();
   if (!r.text(msg.board_name, 12)) return detail::out_of_range(bad_field, 10);
+  msg.config_source = static_cast<ConfigSource>(r.u8());
   const uint8_t bad = invalid_field(msg);
   if (bad != kNoField) return detail::out_of_range(bad_field, bad);
   if (out != nullptr) *out = msg;
@@ -1409,7 +1430,7 @@ inline bool operator==(const DeviceInfo& a, const DeviceInfo& b) {
          a.firmware_minor == b.firmware_minor && a.firmware_patch == b.firmware_patch &&
          a.build_id == b.build_id && a.reset_cause == b.reset_cause &&
          a.channel_count == b.channel_count && a.relay_count == b.relay_count &&
-         strncmp(a.board_name, b.board_name, 13) == 0;
+         strncmp(a.board_name, b.board_name, 13) == 0 && a.config_source == b.config_source;
 }
 inline bool operator!=(const DeviceInfo& a, const DeviceInfo& b) {
   return !(a == b);

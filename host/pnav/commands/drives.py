@@ -35,12 +35,20 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
-        "--slcan", required=True, type=Path, help="path of the adapter (a symlink to the pty)"
+        "--slcan", required=True, type=Path, metavar="PATH", help="path of the adapter (a symlink to the pty)"
     )
-    parser.add_argument("--nodes", default="", help="comma-separated node ids (default: all [[motors]])")
-    parser.add_argument("--profile", default="donkey", help="robot profile name or .toml path")
-    parser.add_argument("--tick-ms", type=float, default=5.0, help="simulation step in ms (default 5)")
-    parser.add_argument("--eds", type=Path, help="also write each drive's object dictionary as EDS here")
+    parser.add_argument(
+        "--nodes", default="", metavar="IDS", help="comma-separated node ids (default: all [[motors]])"
+    )
+    parser.add_argument(
+        "--profile", default="donkey", metavar="NAME|FILE", help="robot profile name or .toml path"
+    )
+    parser.add_argument(
+        "--tick-ms", type=float, default=5.0, metavar="MS", help="simulation step in ms (default 5)"
+    )
+    parser.add_argument(
+        "--eds", type=Path, metavar="DIR", help="also write each drive's object dictionary as EDS here"
+    )
     parser.set_defaults(handler=run)
 
 

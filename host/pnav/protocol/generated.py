@@ -16,7 +16,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 from pnav.protocol.cobs import CobsError, cobs_decode, cobs_encode
 
 PROTOCOL_VERSION = 1
-DEFINITION_HASH = 0x9263F08F
+DEFINITION_HASH = 0x1B8E7CE5
 HEADER_BYTES = 3
 CRC_BYTES = 2
 FRAME_OVERHEAD_BYTES = 7
@@ -145,6 +145,14 @@ class ResetCause(IntFlag):
 _RESET_CAUSE_NONE = ResetCause(0)
 
 
+class ConfigSource(IntEnum):
+    """Where the running configuration came from at boot (DEVICE_INFO.config_source)."""
+
+    EEPROM = 0
+    DEFAULTS_EEPROM_BLANK = 1
+    DEFAULTS_EEPROM_INVALID = 2
+
+
 class LinkState(IntEnum):
     """The board's view of the host link (STATUS.link_state)."""
 
@@ -225,6 +233,7 @@ _RESULT_CODE_BY_VALUE: dict[int, ResultCode] = {member.value: member for member 
 _FAULT_KIND_BY_VALUE: dict[int, FaultKind] = {member.value: member for member in FaultKind}
 _FAULT_FLAGS_BY_VALUE = _flag_table(FaultFlags, 63)
 _RESET_CAUSE_BY_VALUE = _flag_table(ResetCause, 63)
+_CONFIG_SOURCE_BY_VALUE: dict[int, ConfigSource] = {member.value: member for member in ConfigSource}
 _LINK_STATE_BY_VALUE: dict[int, LinkState] = {member.value: member for member in LinkState}
 
 
@@ -470,6 +479,7 @@ class DeviceInfo:
         channel_count (u8, 0..8)
         relay_count (u8, 0..8)
         board_name (char[12])
+        config_source (ConfigSource): Since boot; a successful SAVE_CONFIG makes it eeprom.
     """
 
     MSG_ID: ClassVar[MsgId] = MsgId.DEVICE_INFO
@@ -486,6 +496,7 @@ class DeviceInfo:
     channel_count: int = 0
     relay_count: int = 0
     board_name: str = ""
+    config_source: ConfigSource = ConfigSource.EEPROM
 
 
 @dataclass(frozen=True, slots=True)
@@ -1098,7 +1109,7 @@ def _decode_reboot(b: bytes, n: int) -> Reboot | None:
     )
 
 
-_S_DEVICE_INFO = struct.Struct("<HBIBBBIBBB12s")
+_S_DEVICE_INFO = struct.Struct("<HBIBBBIBBB12sB")
 
 
 def _encode_device_info(m: DeviceInfo) -> bytes:
@@ -1114,11 +1125,12 @@ def _encode_device_info(m: DeviceInfo) -> bytes:
         _check_int("DeviceInfo.channel_count", m.channel_count, 0, 8),
         _check_int("DeviceInfo.relay_count", m.relay_count, 0, 8),
         _check_text("DeviceInfo.board_name", m.board_name, 12),
+        _check_enum("DeviceInfo.config_source", m.config_source, ConfigSource),
     )
 
 
 def _decode_device_info(b: bytes, n: int) -> DeviceInfo | None:
-    if n != 29:
+    if n != 30:
         return None
     v = _S_DEVICE_INFO.unpack_from(b, 3)
     request_id = v[0]
@@ -1140,6 +1152,9 @@ def _decode_device_info(b: bytes, n: int) -> DeviceInfo | None:
     board_name = _text(v[10])
     if board_name is None:
         return None
+    config_source = _CONFIG_SOURCE_BY_VALUE.get(v[11])
+    if config_source is None:
+        return None
     return DeviceInfo(
         request_id,
         protocol_version,
@@ -1152,6 +1167,7 @@ def _decode_device_info(b: bytes, n: int) -> DeviceInfo | None:
         channel_count,
         relay_count,
         board_name,
+        config_source,
     )
 
 
@@ -1604,7 +1620,7 @@ _CRC_INIT: dict[int, int] = {
     MsgId.SAVE_CONFIG: 0x9596,  # CRC_EXTRA 0xAC
     MsgId.CLEAR_FAULTS: 0x7899,  # CRC_EXTRA 0x4D
     MsgId.REBOOT: 0x324D,  # CRC_EXTRA 0x1C
-    MsgId.DEVICE_INFO: 0x324D,  # CRC_EXTRA 0x1C
+    MsgId.DEVICE_INFO: 0x7648,  # CRC_EXTRA 0xB3
     MsgId.CHANNEL_INFO: 0xA3C5,  # CRC_EXTRA 0x9C
     MsgId.RELAY_INFO: 0x42AA,  # CRC_EXTRA 0x1B
     MsgId.TELEMETRY: 0x4AEA,  # CRC_EXTRA 0x5F
@@ -1628,7 +1644,7 @@ CRC_EXTRA: dict[MsgId, int] = {
     MsgId.SAVE_CONFIG: 0xAC,
     MsgId.CLEAR_FAULTS: 0x4D,
     MsgId.REBOOT: 0x1C,
-    MsgId.DEVICE_INFO: 0x1C,
+    MsgId.DEVICE_INFO: 0xB3,
     MsgId.CHANNEL_INFO: 0x9C,
     MsgId.RELAY_INFO: 0x1B,
     MsgId.TELEMETRY: 0x5F,
@@ -1897,6 +1913,7 @@ __all__ = [
     "ChannelUnit",
     "ClearFaults",
     "Config",
+    "ConfigSource",
     "ConfigureStream",
     "DecoderCounters",
     "DeviceInfo",
