@@ -127,6 +127,28 @@ def test_reset_and_long_gap_are_not_integrated(profile: BoardProfile) -> None:
     assert end_us > 0
 
 
+def test_gap_longer_than_a_few_stream_periods_is_not_extrapolated(profile: BoardProfile) -> None:
+    """GIVEN the profile's 100 Hz stream WHEN one window is lost (20 ms between two windows) THEN that
+    interval is integrated; WHEN 0.3 s pass without a window (an unplug, a stall: more than GAP_PERIODS
+    periods) THEN the energy over the silence is not invented and the gap is counted."""
+    from pnav.power.meter import GAP_PERIODS
+
+    clock = ManualClock()
+    meter = PowerMeter(profile)
+    period_us = 1_000_000 // profile.board.telemetry_rate_hz
+    end_us = feed(meter, clock, CONSTANT, 10, period_us)
+    before = meter.snapshot(clock.now_s()).rails["input_12v"].energy_wh
+    end_us = feed(meter, clock, CONSTANT, 1, 2 * period_us, start_us=end_us)
+    one_lost = meter.snapshot(clock.now_s())
+    assert one_lost.integration_gaps == 0
+    assert one_lost.rails["input_12v"].energy_wh - before == pytest.approx(3.0 * 12.05 * 0.02 / 3600)
+    silence_us = (GAP_PERIODS + 25) * period_us
+    feed(meter, clock, CONSTANT, 1, silence_us, start_us=end_us)
+    after = meter.snapshot(clock.now_s())
+    assert after.integration_gaps == 1
+    assert after.rails["input_12v"].energy_wh == pytest.approx(one_lost.rails["input_12v"].energy_wh)
+
+
 def test_window_statistics(profile: BoardProfile) -> None:
     """GIVEN a 1 s window and a motor current alternating 1 A / 3 A WHEN metered over 3 s
     THEN mean, min, max and std cover only the last second."""

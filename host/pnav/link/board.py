@@ -299,6 +299,7 @@ class Board:
     def configure_stream(self, rate_hz: int, averaging_samples: int, channel_mask: int) -> Command:
         """Change the stream now and after every reconnect."""
         self.core.settings.stream = StreamConfig(rate_hz, averaging_samples, channel_mask)
+        self.meter.set_stream_rate(rate_hz)
         return self.command(
             lambda rid: wire.ConfigureStream(
                 request_id=rid,

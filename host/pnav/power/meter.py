@@ -5,7 +5,8 @@ device timestamp, so a rail's energy is the sum of mean power times the window l
 device's clock (host arrival jitter does not enter). Numbers are never invented: a rail whose voltage is
 not streamed uses its nominal voltage and says so (voltage_source = "nominal"), a rail with neither has
 no power ("missing"), a stream older than stale_after_s is flagged stale, and a gap in the device time
-(a reset, or longer than max_gap_s) is not integrated but counted.
+(a reset, or longer than GAP_PERIODS stream periods: an unplug, a stall) is not integrated but counted,
+so energy is never extrapolated over time the board did not report.
 """
 
 from __future__ import annotations
@@ -21,6 +22,9 @@ from pnav.board_profile import BoardProfile, RailSpec
 VOLTAGE_MEASURED = "measured"
 VOLTAGE_NOMINAL = "nominal"
 VOLTAGE_MISSING = "missing"
+# A window may follow the previous one by up to this many stream periods (a few lost frames) and still
+# be integrated over the whole interval; a longer gap is not integrated.
+GAP_PERIODS = 5
 
 
 @dataclass(frozen=True)
@@ -148,12 +152,16 @@ class PowerMeter:
         profile: BoardProfile,
         window_s: float = 10.0,
         stale_after_s: float | None = None,
-        max_gap_s: float = 1.0,
+        max_gap_s: float | None = None,
     ) -> None:
         self.profile = profile
         self.window_us = int(window_s * 1e6)
         self.stale_after_s = profile.board.stale_after_ms / 1000.0 if stale_after_s is None else stale_after_s
-        self.max_gap_us = int(max_gap_s * 1e6)
+        self.max_gap_us = 0
+        if max_gap_s is None:
+            self.set_stream_rate(profile.board.telemetry_rate_hz)
+        else:
+            self.max_gap_us = int(max_gap_s * 1e6)
         self._rails = [_RailState(spec) for spec in profile.rails]
         # The robot's total counts only rails fed by no other monitored rail (no double counting).
         self.total_rails = tuple(spec.name for spec in profile.rails if spec.fed_from is None)
@@ -164,6 +172,10 @@ class PowerMeter:
         self.integration_gaps = 0
         self.total_energy_wh = 0.0
         self._total_w: float | None = None
+
+    def set_stream_rate(self, rate_hz: float) -> None:
+        """The longest interval integrated follows the telemetry rate the board was asked for."""
+        self.max_gap_us = int(GAP_PERIODS * 1e6 / rate_hz)
 
     def update(self, sample: BoardSample) -> None:
         values = sample.mean_milli

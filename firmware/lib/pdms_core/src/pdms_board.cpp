@@ -102,7 +102,7 @@ Board::Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& ee
       counters_(),
       reset_cause_(0),
       fault_flags_(0),
-      eeprom_valid_(false),
+      config_source_(ConfigSource::kDefaultsEepromBlank),
       unsaved_changes_(false),
       tx_seq_(0),
       sample_seq_(0),
@@ -128,19 +128,21 @@ Board::Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& ee
     calibration_sum_[i] = 0;
     calibration_count_[i] = 0;
   }
-  memset(answers_, 0, sizeof(answers_));
+  forget_answers();
 }
 
 void Board::begin(uint8_t reset_cause_bits) {
   LoadResult loaded = store_.load(&config_);
-  eeprom_valid_ = loaded == LoadResult::kLoaded;
+  config_source_ = loaded == LoadResult::kLoaded ? ConfigSource::kEeprom
+                   : loaded == LoadResult::kBlank ? ConfigSource::kDefaultsEepromBlank
+                                                  : ConfigSource::kDefaultsEepromInvalid;
   apply_config();
   relays_.boot();
   apply_relays();
 
   reset_cause_ = reset_cause_bits;
   fault_flags_ = 0;
-  if (!eeprom_valid_) fault_flags_ |= bits(FaultFlags::kEepromInvalid);
+  if (config_source_ != ConfigSource::kEeprom) fault_flags_ |= bits(FaultFlags::kEepromInvalid);
   bool software = (reset_cause_bits & bits(ResetCause::kSoftware)) != 0;
   if ((reset_cause_bits & bits(ResetCause::kWatchdog)) && !software) {
     fault_flags_ |= bits(FaultFlags::kWatchdogReset);
@@ -225,7 +227,7 @@ bool Board::poll() {
     if (state == SaveState::kDone || state == SaveState::kFailed) {
       ResultCode result = state == SaveState::kDone ? ResultCode::kOk : ResultCode::kEepromError;
       if (result == ResultCode::kOk) {
-        eeprom_valid_ = true;
+        config_source_ = ConfigSource::kEeprom;
         unsaved_changes_ = false;
         fault_flags_ &= static_cast<uint16_t>(~bits(FaultFlags::kEepromInvalid));
       }
@@ -440,10 +442,12 @@ ResultCode Board::on_hello(const Hello& hello, uint8_t* field) {
     return ResultCode::kVersionMismatch;
   }
   if (hello.definition_hash != kDefinitionHash) {
+    send_device_info(hello.request_id);  // before the NAK, so the host can name the board's hash
     *field = 2;
     return ResultCode::kHashMismatch;
   }
   host_.on_handshake(now_us_);
+  forget_answers();  // a new session: a restarted host reuses request ids from 1
   fault_flags_ &=
       static_cast<uint16_t>(~bits(FaultFlags::kHeartbeatLost));  // the flag means "failsafe on"
   decoder_.reset_sequence();
@@ -581,6 +585,11 @@ void Board::remember(uint16_t request_id, uint8_t command_id, ResultCode result,
   next_answer_ = static_cast<uint8_t>((next_answer_ + 1) % kRememberedRequests);
 }
 
+void Board::forget_answers() {
+  memset(answers_, 0, sizeof(answers_));
+  next_answer_ = 0;
+}
+
 void Board::send_pending() {
   // Info sequences go out as the queue empties, never dropped: a frame waits for room.
   while (pending_ != Pending::kNone && link_.tx_free_bytes() >= kMaxFrameBytes) {
@@ -624,7 +633,7 @@ void Board::send_pending() {
         reply.heartbeat_timeout_ms = config_.heartbeat_timeout_ms;
         reply.safe_relay_state = relays_.safe_mask();
         reply.boot_relay_state = relays_.boot_mask();
-        reply.eeprom_valid = eeprom_valid_;
+        reply.eeprom_valid = config_source_ == ConfigSource::kEeprom;
         reply.unsaved_changes = unsaved_changes_;
         send(reply, false);
       } else if (index <= kChannelCount) {
@@ -722,6 +731,7 @@ void Board::send_device_info(uint16_t request_id) {
   info.channel_count = kChannelCount;
   info.relay_count = kRelayCount;
   copy_name(info.board_name, identity_.board_name, kNameBytes);
+  info.config_source = config_source_;
   send(info, false);
 }
 

@@ -53,6 +53,7 @@ class Board {
   uint8_t relay_state() const { return relays_.state(); }
   uint16_t fault_flags() const { return fault_flags_; }
   const BoardConfig& config() const { return config_; }
+  ConfigSource config_source() const { return config_source_; }
   const BoardCounters& counters() const { return counters_; }
   const FrameDecoder& decoder() const { return decoder_; }
   uint32_t sample_seq() const { return sample_seq_; }
@@ -85,6 +86,7 @@ class Board {
   void answer(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index);
   const Answer* remembered(uint16_t request_id, uint8_t command_id) const;
   void remember(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index);
+  void forget_answers();
 
   void drain_samples();
   void finish_calibration();
@@ -116,7 +118,7 @@ class Board {
 
   uint8_t reset_cause_;
   uint16_t fault_flags_;
-  bool eeprom_valid_;
+  ConfigSource config_source_;  // where the running configuration came from (DEVICE_INFO)
   bool unsaved_changes_;
   uint8_t tx_seq_;
   uint32_t sample_seq_;
