@@ -27,6 +27,7 @@ TEST(BoardBoot, RelaysStartInTheirBootStatesAndTheBoardAnnouncesItself) {
   EXPECT_EQ(infos[0].reset_cause, bits(ResetCause::kPowerOn));
   EXPECT_EQ(infos[0].build_id, 0xC0FFEE42u);
   EXPECT_STREQ(infos[0].board_name, "pdms-test");
+  EXPECT_EQ(infos[0].config_source, ConfigSource::kDefaultsEepromBlank);
   // AND a FAULT says the EEPROM held no valid configuration (defaults in use)
   std::vector<Fault> faults = rig.received<Fault>();
   ASSERT_EQ(faults.size(), 1u);
@@ -70,6 +71,58 @@ TEST(BoardHandshake, CommandsBeforeTheHandshakeAreRefusedAndChangeNothing) {
   // AND no TELEMETRY is streamed before the handshake
   rig.run_ms(50);
   EXPECT_TRUE(rig.received<Telemetry>().empty());
+}
+
+TEST(BoardHandshake, AHashMismatchSendsDeviceInfoBeforeTheNak) {
+  // GIVEN a booted board WHEN a host with another definition hash says HELLO (request 9)
+  BoardRig rig;
+  rig.boot();
+  size_t boot_frames = rig.frames.size();
+  rig.send(Hello{9, kProtocolVersion, kDefinitionHash ^ 0x5A5A5A5Au});
+  rig.run_ms(2);
+  // THEN the first answer is DEVICE_INFO echoing request 9 with the board's hash, then the NAK
+  std::vector<MsgId> answer_ids;
+  for (size_t i = boot_frames; i < rig.frames.size(); i++) {
+    if (rig.frames[i].id != MsgId::kStatus) answer_ids.push_back(rig.frames[i].id);
+  }
+  ASSERT_EQ(answer_ids.size(), 2u);
+  EXPECT_EQ(answer_ids[0], MsgId::kDeviceInfo);
+  EXPECT_EQ(answer_ids[1], MsgId::kNak);
+  DeviceInfo info = rig.received<DeviceInfo>().back();
+  EXPECT_EQ(info.request_id, 9);
+  EXPECT_EQ(info.definition_hash, kDefinitionHash);
+  EXPECT_EQ(rig.nak_for(9).result, ResultCode::kHashMismatch);
+  // AND no channel or relay table follows, and the board stays waiting with its boot relays
+  EXPECT_TRUE(rig.received<ChannelInfo>().empty());
+  EXPECT_TRUE(rig.received<RelayInfo>().empty());
+  EXPECT_EQ(rig.board->link_state(), LinkState::kWaiting);
+  EXPECT_EQ(rig.levels(), kBootLevels);
+}
+
+TEST(BoardHandshake, ANewHandshakeForgetsThePreviousSessionsAnswers) {
+  // GIVEN a session in which CONFIGURE_STREAM request 2 set a 100 Hz stream
+  BoardRig rig;
+  rig.boot();
+  rig.handshake(1);
+  rig.send(ConfigureStream{2, 100, 1, 0x02});
+  rig.run_ms(2, 100);
+  ASSERT_TRUE(rig.has_ack(2, MsgId::kConfigureStream));
+  // AND within that session a resend of request 2 is answered from memory, not executed
+  rig.send(ConfigureStream{2, 0, 1, 0x02});
+  rig.run_ms(2, 100);
+  EXPECT_EQ(rig.answers_for(2), 2u);
+  EXPECT_EQ(rig.board->config().stream.rate_hz, 100);
+  // WHEN the host restarts without resetting the board: HELLO 1 again, then its request 2 stops the
+  // stream
+  rig.handshake(1);
+  rig.send(ConfigureStream{2, 0, 1, 0x02});
+  rig.run_ms(2, 100);
+  // THEN the command is executed (a third answer, and the rate is now 0) and telemetry stops
+  EXPECT_EQ(rig.answers_for(2), 3u);
+  EXPECT_EQ(rig.board->config().stream.rate_hz, 0);
+  size_t telemetry_before = rig.received<Telemetry>().size();
+  rig.run_ms(50, 100);
+  EXPECT_EQ(rig.received<Telemetry>().size(), telemetry_before);
 }
 
 TEST(BoardHandshake, MismatchedPeersAreRefused) {
@@ -370,6 +423,84 @@ TEST(BoardCalibration, ZeroCaptureAveragesTheRequestedSamplesAndRefusesOtherComm
   EXPECT_EQ(rig.board->config().channels[1].calibration.zero_q4, 515 * 16);
   rig.run_ms(20, 100);
   EXPECT_EQ(rig.received<Telemetry>().back().mean_milli[1], 0);
+}
+
+TEST(BoardCalibration, ALongCaptureAbsorbsTheHostsRetriesAndAcksOnceAtTheEnd) {
+  BoardRig rig;
+  rig.boot();
+  rig.handshake();
+  // GIVEN the longest capture: 4096 samples of all eight channels (4.1 s here, one sample per
+  // channel per ms; 3.4 s on the board at 8 x 104 us)
+  rig.send(CalibrateZero{80, 0xFF, 4096});
+  // WHEN the host resends the same request every 200 ms, three times, and the link is otherwise
+  // fed by heartbeats
+  for (int retry = 0; retry < 3; retry++) {
+    rig.run_ms(200, 100);
+    rig.send(CalibrateZero{80, 0xFF, 4096});
+  }
+  // AND a new command with another id arrives meanwhile
+  rig.send(SetRelays{81, 0x01, 0x01});
+  rig.run_ms(2, 100);
+  // THEN nothing answers request 80 yet, request 81 is NAKed busy and no relay moved
+  EXPECT_EQ(rig.answers_for(80), 0u);
+  EXPECT_EQ(rig.nak_for(81).result, ResultCode::kBusy);
+  EXPECT_EQ(rig.levels(), kBootLevels);
+  EXPECT_EQ(rig.board->link_state(), LinkState::kConnected);
+  // AND when the capture completes exactly one ACK comes, with every channel's zero measured
+  rig.run_ms(3600, 100);
+  EXPECT_EQ(rig.answers_for(80), 1u);
+  EXPECT_TRUE(rig.has_ack(80, MsgId::kCalibrateZero));
+  for (uint8_t channel = 0; channel < kChannelCount; channel++)
+    EXPECT_EQ(rig.board->config().channels[channel].calibration.zero_q4, rig.adc[channel] * 16u);
+  // AND a late resend of request 80 gets the stored ACK again instead of a second capture
+  rig.send(CalibrateZero{80, 0xFF, 4096});
+  rig.run_ms(2, 100);
+  EXPECT_EQ(rig.answers_for(80), 2u);
+  rig.send(SetRelays{82, 0x01, 0x01});
+  rig.run_ms(2, 100);
+  EXPECT_TRUE(rig.has_ack(82, MsgId::kSetRelays));
+}
+
+TEST(BoardEeprom, ConfigSourceSaysWhetherTheEepromOrTheDefaultsAreInUse) {
+  // GIVEN a board that saved its configuration
+  BoardRig saved;
+  saved.boot();
+  EXPECT_EQ(saved.board->config_source(), ConfigSource::kDefaultsEepromBlank);
+  saved.handshake();
+  saved.send(SetLimits{90, 2, 2500, 20, 0x04});
+  saved.send(SaveConfig{91});
+  saved.run_ms(500, 100);
+  ASSERT_TRUE(saved.has_ack(91, MsgId::kSaveConfig));
+  EXPECT_EQ(saved.board->config_source(), ConfigSource::kEeprom);
+  // WHEN it restarts on that EEPROM THEN DEVICE_INFO says eeprom and no FAULT is sent
+  BoardRig valid;
+  valid.eeprom = saved.eeprom;
+  valid.boot();
+  EXPECT_EQ(valid.received<DeviceInfo>().at(0).config_source, ConfigSource::kEeprom);
+  EXPECT_TRUE(valid.received<Fault>().empty());
+  EXPECT_EQ(valid.board->config().channels[2].limit.threshold_ma, 2500);
+  // WHEN one byte of the stored image is corrupted and the board restarts
+  BoardRig corrupted;
+  corrupted.eeprom = saved.eeprom;
+  corrupted.eeprom.bytes[8] ^= 0x40;
+  corrupted.boot();
+  // THEN DEVICE_INFO says defaults_eeprom_invalid, a FAULT eeprom_invalid is sent, the flag is
+  // latched and the defaults (no limit on channel 2) are in use
+  EXPECT_EQ(corrupted.received<DeviceInfo>().at(0).config_source,
+            ConfigSource::kDefaultsEepromInvalid);
+  std::vector<Fault> faults = corrupted.received<Fault>();
+  ASSERT_EQ(faults.size(), 1u);
+  EXPECT_EQ(faults[0].kind, FaultKind::kEepromInvalid);
+  EXPECT_TRUE(corrupted.board->fault_flags() & bits(FaultFlags::kEepromInvalid));
+  BoardConfig defaults;
+  default_config(&defaults);
+  EXPECT_EQ(corrupted.board->config().channels[2].limit.threshold_ma,
+            defaults.channels[2].limit.threshold_ma);
+  // AND a HELLO's DEVICE_INFO says the same
+  corrupted.handshake(5);
+  EXPECT_EQ(corrupted.received<DeviceInfo>().back().request_id, 5);
+  EXPECT_EQ(corrupted.received<DeviceInfo>().back().config_source,
+            ConfigSource::kDefaultsEepromInvalid);
 }
 
 TEST(BoardEeprom, SavedConfigurationSurvivesARebootAndReportsValid) {

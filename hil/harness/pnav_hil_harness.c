@@ -14,6 +14,7 @@
 #include <avr_eeprom.h>
 #include <avr_extint.h>
 #include <avr_ioport.h>
+#include <avr_timer.h>
 #include <avr_uart.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -41,6 +42,8 @@
 #define TX_BUFFER_SIZE 65536
 #define RX_BUFFER_SIZE 65536
 #define MAX_VECTORS 64
+/* A lock-step reader starved by a loaded machine must not count as absent. */
+#define READER_TIMEOUT_MS 5000
 /* ATmega2560 data-space addresses. */
 #define ADDR_PINA 0x20
 #define ADDR_DDRA 0x21
@@ -113,10 +116,14 @@ struct harness {
   avr_cycle_count_t uart_fixed_cpb;
   avr_irq_t* uart_input_irq;
   avr_irq_t* adc_irq[ADC_CHANNELS];
+  avr_irq_t* porta_irq; /* PORTA and DDRA writes */
+  avr_irq_t* ddra_irq;
 
   adc_source_t adc[ADC_CHANNELS];
 
   uint8_t last_porta, last_ddra;
+  uint32_t timers_warned; /* bit n: timer n was reported as unmodelled and left running */
+  uint64_t timers_stopped;
   int reset_pending;
   int reset_by_command;
   uint64_t resets;
@@ -145,6 +152,7 @@ struct harness {
   avr_cycle_count_t pace_cycle_origin;
   double started_wall_s;
   double run_wall_s;
+  double run_cpu_s; /* CPU time of this process spent running, independent of the machine's load */
   avr_cycle_count_t service_cycles;
 
   /* control channel */
@@ -157,6 +165,12 @@ struct harness {
 static double wall_s(void) {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+static double cpu_s(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
   return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
 }
 
@@ -447,6 +461,10 @@ static void after_reset(harness_t* h) {
     h->hang_active = 0;
   }
   apply_sim_settings(h);
+  /* simavr filters these irqs on their last value, which a reset does not clear: without this the
+   * firmware's first PORTA/DDRA writes after a reset would go unreported. */
+  h->porta_irq->value = h->avr->data[ADDR_PORTA];
+  h->ddra_irq->value = h->avr->data[ADDR_DDRA];
   if (h->reset_by_command) h->avr->data[ADDR_MCUSR] = MCUSR_EXTRF;
   h->resets++;
   emit(h, "ev reset t_us=%.4f mcusr=0x%02x by=%s", sim_us(h), h->avr->data[ADDR_MCUSR],
@@ -463,11 +481,60 @@ static void report_pins(harness_t* h, uint8_t porta, uint8_t ddra) {
        (unsigned long long)h->avr->cycle, porta, ddra, (unsigned long long)h->tx_bytes);
 }
 
-/* Runs after every instruction: the common case must stay two loads and a compare. */
-static inline void check_pins(harness_t* h) {
+static void check_pins(harness_t* h) {
   const uint8_t* d = h->avr->data;
-  if (__builtin_expect(d[ADDR_PORTA] != h->last_porta || d[ADDR_DDRA] != h->last_ddra, 0))
+  if (d[ADDR_PORTA] != h->last_porta || d[ADDR_DDRA] != h->last_ddra)
     report_pins(h, d[ADDR_PORTA], d[ADDR_DDRA]);
+}
+
+/* simavr raises these on every write of PORTA / DDRA; the value is the register's new content
+ * (it may not be in data[] yet). Polling the registers after every instruction instead cost ~15 %
+ * of the harness's time. */
+static void porta_write_hook(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  harness_t* h = param;
+  if ((uint8_t)value != h->last_porta) report_pins(h, (uint8_t)value, h->avr->data[ADDR_DDRA]);
+}
+
+static void ddra_write_hook(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  harness_t* h = param;
+  if ((uint8_t)value != h->last_ddra) report_pins(h, h->avr->data[ADDR_PORTA], (uint8_t)value);
+}
+
+/* simavr 1.6 does not model the phase-correct PWM mode (WGM 1) that Arduino's init() gives timers
+ * 1..5: it takes such a timer's TOP as 0 and raises its overflow and compare flags at every
+ * prescaler tick (250,000 times a simulated second each at /64), which roughly halves the
+ * simulation speed. A timer in a mode simavr does not know is stopped instead (its flags stay
+ * clear; its TCNT reads 0). If the firmware enables one of its interrupts it is left running and
+ * reported once, since stopping it would change what the firmware sees. */
+static void stop_unmodelled_timers(harness_t* h) {
+  avr_t* avr = h->avr;
+  for (avr_io_t* io = avr->io_port; io; io = io->next) {
+    if (!io->kind || strcmp(io->kind, "timer") != 0) continue;
+    avr_timer_t* t = (avr_timer_t*)io;
+    if (t->wgm_op_mode_kind != avr_timer_wgm_none || !t->tov_cycles) continue;
+    int enabled = avr_regbit_get(avr, t->overflow.enable);
+    for (int c = 0; c < AVR_TIMER_COMP_COUNT; c++)
+      enabled |=
+          t->comp[c].interrupt.enable.reg ? avr_regbit_get(avr, t->comp[c].interrupt.enable) : 0;
+    if (enabled) {
+      if (!(h->timers_warned & (1u << (t->name & 7)))) {
+        h->timers_warned |= 1u << (t->name & 7);
+        emit(h, "ev warning t_us=%.4f timer=%c mode_unmodelled_by_simavr=1 interrupts_enabled=1",
+             sim_us(h), t->name);
+      }
+      continue;
+    }
+    avr_cycle_timer_t callbacks[8];
+    int count = 0;
+    for (avr_cycle_timer_slot_p slot = avr->cycle_timers.timer; slot && count < 8;
+         slot = slot->next)
+      if (slot->param == t) callbacks[count++] = slot->timer;
+    for (int i = 0; i < count; i++) avr_cycle_timer_cancel(avr, callbacks[i], t);
+    t->tov_cycles = 0;
+    h->timers_stopped++;
+  }
 }
 
 /* ---------------------------------------------------------------- EEPROM file */
@@ -523,11 +590,11 @@ static void eeprom_autosave(harness_t* h) {
 /* ---------------------------------------------------------------- running */
 
 /* In lock-step, simulated time waits for a slow reader instead of losing board output (as long as
- * somebody reads at all: after one second without progress the reader counts as absent). */
+ * somebody reads at all: after READER_TIMEOUT_MS without progress the reader counts as absent). */
 static void wait_for_reader(harness_t* h) {
   while (!h->realtime && h->plugged && !h->reader_absent && h->tx_len > TX_BUFFER_SIZE / 2) {
     struct pollfd fd = {.fd = h->master_fd, .events = POLLOUT};
-    if (poll(&fd, 1, 1000) <= 0) {
+    if (poll(&fd, 1, READER_TIMEOUT_MS) <= 0) {
       h->reader_absent = 1;
       return;
     }
@@ -540,7 +607,7 @@ static void flush_tx(harness_t* h) {
   pty_write(h);
   while (h->plugged && !h->reader_absent && h->tx_len) {
     struct pollfd fd = {.fd = h->master_fd, .events = POLLOUT};
-    if (poll(&fd, 1, 1000) <= 0) {
+    if (poll(&fd, 1, READER_TIMEOUT_MS) <= 0) {
       h->reader_absent = 1;
       return;
     }
@@ -564,6 +631,7 @@ static int wait_rx(harness_t* h, uint64_t total) {
 }
 
 static void service_io(harness_t* h) {
+  stop_unmodelled_timers(h);
   pty_read(h);
   uart_feed(h);
   pty_write(h);
@@ -577,9 +645,15 @@ static void process_stdin(harness_t* h);
 static void step_until(harness_t* h, avr_cycle_count_t target) {
   avr_t* avr = h->avr;
   while (avr->cycle < target) {
-    int state = h->crashed ? cpu_Crashed : avr_run(avr);
-    if (h->reset_pending) after_reset(h);
-    check_pins(h);
+    int state = cpu_Crashed;
+    if (!h->crashed) { /* avr_run() without its extra call */
+      avr->run(avr);
+      state = avr->state;
+    }
+    if (h->reset_pending) {
+      after_reset(h);
+      check_pins(h);
+    }
     if (state == cpu_Done || state == cpu_Crashed) {
       if (!h->crashed) emit(h, "ev crashed t_us=%.4f pc=0x%05x", sim_us(h), avr->pc);
       h->crashed = 1;
@@ -590,7 +664,7 @@ static void step_until(harness_t* h, avr_cycle_count_t target) {
 
 /* Runs simulated time up to target, servicing the pty every service_cycles; paced if realtime. */
 static void run_until(harness_t* h, avr_cycle_count_t target) {
-  double started = wall_s();
+  double started = wall_s(), started_cpu = cpu_s();
   service_io(h);
   while (h->avr->cycle < target && !h->quit) {
     avr_cycle_count_t slice_end = h->avr->cycle + h->service_cycles;
@@ -610,6 +684,7 @@ static void run_until(harness_t* h, avr_cycle_count_t target) {
     }
   }
   h->run_wall_s += wall_s() - started;
+  h->run_cpu_s += cpu_s() - started_cpu;
 }
 
 /* ---------------------------------------------------------------- commands */
@@ -640,8 +715,10 @@ static void command_hang(harness_t* h) {
   int steps = 0;
   while ((h->isr_depth > 0 || !h->avr->sreg[S_I]) && steps++ < 1000000) {
     avr_run(h->avr);
-    if (h->reset_pending) after_reset(h);
-    check_pins(h);
+    if (h->reset_pending) {
+      after_reset(h);
+      check_pins(h);
+    }
   }
   if (h->isr_depth > 0 || !h->avr->sreg[S_I]) {
     emit(h, "err the CPU never left interrupt context within 1e6 instructions");
@@ -666,8 +743,8 @@ static void reply_stats(harness_t* h) {
        "ok t_us=%.4f cycle=%llu freq_hz=%u rx_bytes=%llu tx_bytes=%llu rx_lost=%llu tx_lost=%llu "
        "rx_dropped=%llu rx_corrupted=%llu tx_dropped=%llu tx_corrupted=%llu conversions=%s "
        "isr_cycles=%llu isr_entries=%llu worst_latency_cycles=%llu worst_latency_vector=%u "
-       "sleep_cycles=%llu resets=%llu run_wall_s=%.6f uart_cycles_per_byte=%llu plugged=%d "
-       "crashed=%d",
+       "sleep_cycles=%llu resets=%llu run_wall_s=%.6f run_cpu_s=%.6f uart_cycles_per_byte=%llu "
+       "plugged=%d crashed=%d timers_stopped=%llu",
        sim_us(h), (unsigned long long)h->avr->cycle, h->avr->frequency,
        (unsigned long long)h->rx_bytes, (unsigned long long)h->tx_bytes,
        (unsigned long long)h->rx_lost, (unsigned long long)h->tx_lost,
@@ -676,7 +753,8 @@ static void reply_stats(harness_t* h) {
        conversions, (unsigned long long)h->isr_cycles, (unsigned long long)h->isr_entries,
        (unsigned long long)h->worst_latency_cycles, h->worst_latency_vector,
        (unsigned long long)h->sleep_cycles, (unsigned long long)h->resets, h->run_wall_s,
-       (unsigned long long)(h->uart0 ? h->uart0->cycles_per_byte : 0), h->plugged, h->crashed);
+       h->run_cpu_s, (unsigned long long)(h->uart0 ? h->uart0->cycles_per_byte : 0), h->plugged,
+       h->crashed, (unsigned long long)h->timers_stopped);
 }
 
 static void command_adc(harness_t* h, char** argv, int argc) {
@@ -992,6 +1070,10 @@ int main(int argc, char** argv) {
                           uart_xoff_hook, h);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
                           adc_trigger_hook, h);
+  h->porta_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('A'), IOPORT_IRQ_REG_PORT);
+  h->ddra_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('A'), IOPORT_IRQ_DIRECTION_ALL);
+  avr_irq_register_notify(h->porta_irq, porta_write_hook, h);
+  avr_irq_register_notify(h->ddra_irq, ddra_write_hook, h);
   for (int v = 1; v < MAX_VECTORS; v++) {
     avr_irq_t* irq = avr_get_interrupt_irq(avr, (uint8_t)v);
     if (!irq) continue;

@@ -98,9 +98,11 @@ class HarnessStats:
     sleep_cycles: int
     resets: int
     run_wall_s: float
+    run_cpu_s: float  # the harness's CPU time while running: speed figures independent of machine load
     uart_cycles_per_byte: int
     plugged: bool
     crashed: bool
+    timers_stopped: int  # timers in a mode simavr 1.6 does not model, stopped by the harness
 
     @classmethod
     def parse(cls, fields: dict[str, str]) -> HarnessStats:
@@ -124,9 +126,11 @@ class HarnessStats:
             sleep_cycles=int(fields["sleep_cycles"]),
             resets=int(fields["resets"]),
             run_wall_s=float(fields["run_wall_s"]),
+            run_cpu_s=float(fields["run_cpu_s"]),
             uart_cycles_per_byte=int(fields["uart_cycles_per_byte"]),
             plugged=fields["plugged"] == "1",
             crashed=fields["crashed"] == "1",
+            timers_stopped=int(fields["timers_stopped"]),
         )
 
 
@@ -313,8 +317,11 @@ class VirtualBoard:
                     lines = self._process.stderr.read().strip().splitlines()
                     own = [line for line in lines if line.startswith("pnav-hil-harness:")]
                     stderr = " ".join((own or lines)[-1:])
+            # The harness's own messages are "pnav-hil-harness: problem; fix".
+            problem, _, fix = stderr.removeprefix("pnav-hil-harness:").strip().partition("; ")
             raise HarnessError(
-                f"the harness exited during `{what}`: {stderr}", "see the harness message above"
+                f"the harness exited during `{what}`: {problem or 'no message'}",
+                fix or f"run {self.harness} --help for its usage",
             )
         return reply
 

@@ -1,12 +1,18 @@
 """A pnav Clock driven by a VirtualBoard: the host's code (pnav.link.Board) and the firmware share one
 simulated time line. Sleeping advances the board; before the host looks again, every byte each side
-wrote has arrived. The host code is the deployed code: only its clock and its port path differ."""
+wrote has arrived. The host code is the deployed code: only its clock and its port path differ.
+
+This is the one lock-step clock of the rig: tests and experiments that run pnav.link.Board on a
+VirtualBoard use it (`LockStepClock(board)`, then `attach(link)` once the link exists)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from pnav_hil.board import VirtualBoard
+
+# A host that polls with sleep_s(0) must still see time move, or a lock-step loop would spin forever.
+MIN_SLEEP_S = 1e-6
 
 
 class _Opened:
@@ -21,14 +27,18 @@ class _Opened:
     def bytes_written(self) -> int:
         return int(self.transport.bytes_written)
 
+    @property
+    def bytes_received(self) -> int:
+        return int(self.transport.bytes_received)
+
     def wait_received(self, total: int, timeout_s: float = 10.0) -> bool:
         return bool(self.transport.wait_received(total - self.flushed_bytes, timeout_s))
 
 
 class LockStepClock:
-    def __init__(self, board: VirtualBoard) -> None:
+    def __init__(self, board: VirtualBoard, link: Any = None) -> None:
         self.board = board
-        self._link: Any = None
+        self._link: Any = link
         self._client: _Opened | None = None
 
     def attach(self, link: Any) -> None:
@@ -39,11 +49,10 @@ class LockStepClock:
         return self.board.now_us / 1e6
 
     def sleep_s(self, duration_s: float) -> None:
-        if duration_s <= 0:
-            return
+        """Advances the board by duration_s (at least MIN_SLEEP_S), in step with the link's transport."""
         transport = getattr(self._link, "transport", None)
         if transport is None:
             self._client = None
         elif self._client is None or self._client.transport is not transport:
             self._client = _Opened(transport, self.board.pty_tx_bytes)
-        self.board.advance_us(duration_s * 1e6, self._client)
+        self.board.advance_us(max(duration_s, MIN_SLEEP_S) * 1e6, self._client)

@@ -4,8 +4,8 @@ The simulator produces physical quantities; these models turn them into what the
 so the real firmware's scaling, calibration and filtering run on realistic inputs (ARCHITECTURE.md,
 "simulate at the lowest boundary").
 
-- ACS712 (Hall effect, bipolar): V_out = VCC/2 + sensitivity * I, ratiometric to VCC; datasheet total output
-  error +-1.5 % at 25 C; output noise 21 mV p-p (05B) at 2 kHz bandwidth.
+- ACS712 (Hall effect, bipolar): V_out = VCC/2 + sensitivity * I, zero and sensitivity ratiometric to VCC;
+  datasheet total output error +-1.5 % at 25 C; output noise 21 mV p-p (05B) at 2 kHz bandwidth.
 - INA169 (high-side shunt monitor, unipolar): V_out = I * R_S * R_L / 1 kOhm; negative currents read 0;
   the paper quotes +-2 %.
 - Voltage divider: V_pin = V_bus / ratio, with resistor tolerance.
@@ -69,10 +69,13 @@ def _clamp_mv(pin_mv: float, vcc_mv: float) -> float:
 
 @dataclass(frozen=True)
 class Acs712:
-    """Allegro ACS712: 05B 185 mV/A (+-5 A), 20A 100 mV/A (+-20 A), 30A 66 mV/A (+-30 A)."""
+    """Allegro ACS712: 05B 185 mV/A (+-5 A), 20A 100 mV/A (+-20 A), 30A 66 mV/A (+-30 A) at VCC = 5 V.
+
+    The output is ratiometric: both the zero (VCC/2) and the sensitivity scale with the supply, so an
+    ADC referenced to the same supply reads the same codes whatever VCC is."""
 
     variant: str = "05b"
-    sensitivity_mv_per_a: float = 185.0
+    sensitivity_mv_per_a: float = 185.0  # at the datasheet's 5 V supply
     noise_pp_mv: float = 21.0
     vcc_mv: float = VCC_MV
     error_band: float = 0.015
@@ -88,18 +91,22 @@ class Acs712:
     def zero_mv(self) -> float:
         return self.vcc_mv / 2.0
 
+    @property
+    def sensitivity_at_vcc_mv_per_a(self) -> float:
+        return self.sensitivity_mv_per_a * self.vcc_mv / VCC_MV
+
     def ideal_mv(self, value: float) -> float:
-        return self.zero_mv + self.sensitivity_mv_per_a * value
+        return self.zero_mv + self.sensitivity_at_vcc_mv_per_a * value
 
     def output_mv(self, value: float) -> float:
-        pin_mv = self.zero_mv + self.offset_mv + self.sensitivity_mv_per_a * (1.0 + self.gain_error) * value
-        return _clamp_mv(pin_mv, self.vcc_mv)
+        slope = self.sensitivity_at_vcc_mv_per_a * (1.0 + self.gain_error)
+        return _clamp_mv(self.zero_mv + self.offset_mv + slope * value, self.vcc_mv)
 
     def value_from_mv(self, pin_mv: float) -> float:
-        return (pin_mv - self.zero_mv) / self.sensitivity_mv_per_a
+        return (pin_mv - self.zero_mv) / self.sensitivity_at_vcc_mv_per_a
 
     def full_scale(self) -> float:
-        return self.zero_mv / self.sensitivity_mv_per_a
+        return self.zero_mv / self.sensitivity_at_vcc_mv_per_a
 
     def with_errors(self, rng: np.random.Generator) -> Acs712:
         """Gain error inside the datasheet band; zero off by up to one 10-bit LSB."""

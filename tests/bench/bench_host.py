@@ -9,6 +9,7 @@ figure adds writing every window to a rosbag2 (MCAP) recording.
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 import time
@@ -165,7 +166,11 @@ def _against_virtual_board(seconds: float = 5.0) -> list[dict[str, Any]]:
     profile = load_board_profile("donkey")
     with (
         tempfile.TemporaryDirectory() as folder,
-        VirtualBoard(default_firmware(), Path(folder) / "pdms0", realtime=True) as virtual,
+        VirtualBoard(
+            Path(os.environ.get("PNAV_FIRMWARE_ELF", default_firmware())),
+            Path(folder) / "pdms0",
+            realtime=True,
+        ) as virtual,
     ):
         board = Board(str(virtual.link_path), profile, MonotonicClock())
         with board:

@@ -4,8 +4,9 @@
  * faults) is hil/harness; this only has to show that the binary boots and speaks.
  *
  * usage: simavr_run FIRMWARE.elf RUN_MS [adc:CH=MV ...] [in:MS:HEX ...] [eeprom:FILE]
- * output: "U <us> <byte hex>", "P <us> <porta hex>", finally "END <cycles> <adc conversions
- * started>"
+ *        [profile:FROM_MS]
+ * output: "U <us> <byte hex>", "P <us> <porta hex>", with profile: "C <pc hex> <cycles>" per
+ * program address that ran after FROM_MS, finally "END <cycles> <adc conversions started>"
  */
 #include <avr_adc.h>
 #include <avr_eeprom.h>
@@ -21,6 +22,7 @@
 #define MAX_INPUTS 64
 #define MAX_STEPS 16
 #define EEPROM_BYTES 4096
+#define FLASH_BYTES (256 * 1024)
 
 static avr_t* avr;
 static unsigned long long adc_starts;
@@ -132,6 +134,8 @@ int main(int argc, char** argv) {
   unsigned long long jump_cycle = 0;
   uint32_t jump_pc = 0;
   unsigned long long watch_hits = 0;
+  long long profile_from_cycle = -1;
+  static uint32_t profile_cycles[FLASH_BYTES / 2];
   unsigned long long run_ms = strtoull(argv[2], NULL, 10);
   for (int i = 3; i < argc; i++) {
     if (strncmp(argv[i], "adc:", 4) == 0) {
@@ -169,6 +173,8 @@ int main(int argc, char** argv) {
       jump_cycle = at_ms * 16000ULL;
     } else if (strncmp(argv[i], "watch:", 6) == 0) {
       watch_pc = (uint32_t)strtoul(argv[i] + 6, NULL, 16);
+    } else if (strncmp(argv[i], "profile:", 8) == 0) {
+      profile_from_cycle = (long long)(strtoull(argv[i] + 8, NULL, 10) * 16000ULL);
     } else if (strncmp(argv[i], "eeprom:", 7) == 0) {
       eeprom_path = argv[i] + 7;
     } else {
@@ -211,7 +217,13 @@ int main(int argc, char** argv) {
       avr->pc = jump_pc;
       jump_pc = 0;
     }
+    avr_flashaddr_t pc_before = avr->pc;
+    avr_cycle_count_t cycle_before = avr->cycle;
     int state = avr_run(avr);
+    if (profile_from_cycle >= 0 && cycle_before >= (avr_cycle_count_t)profile_from_cycle &&
+        pc_before < FLASH_BYTES) {
+      profile_cycles[pc_before / 2] += (uint32_t)(avr->cycle - cycle_before);
+    }
     if (state == cpu_Done || state == cpu_Crashed) {
       printf("CRASH %d\n", state);
       break;
@@ -226,6 +238,11 @@ int main(int argc, char** argv) {
     if (file) fclose(file);
   }
   if (watch_pc) printf("W %llu\n", watch_hits);
+  if (profile_from_cycle >= 0) {
+    for (uint32_t word = 0; word < FLASH_BYTES / 2; word++) {
+      if (profile_cycles[word]) printf("C %x %u\n", (unsigned)(word * 2), profile_cycles[word]);
+    }
+  }
   printf("END %llu %llu\n", (unsigned long long)avr->cycle, adc_starts);
   return 0;
 }

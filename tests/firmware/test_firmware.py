@@ -19,6 +19,7 @@ from pnav.protocol import (
     ChannelConfig,
     ChannelInfo,
     Config,
+    ConfigSource,
     ConfigureStream,
     DeviceInfo,
     Fault,
@@ -30,6 +31,7 @@ from pnav.protocol import (
     Reboot,
     RelayInfo,
     ResetCause,
+    ResultCode,
     SaveConfig,
     SensorType,
     SetCalibration,
@@ -88,6 +90,7 @@ def test_boots_into_the_boot_relay_states_and_announces_itself(simavr, firmware_
     assert info[0].definition_hash == DEFINITION_HASH
     assert info[0].reset_cause == ResetCause.POWER_ON
     assert info[0].channel_count == 8 and info[0].relay_count == 8
+    assert info[0].config_source == ConfigSource.DEFAULTS_EEPROM_BLANK
     faults = run.messages(Fault)
     assert [f.kind for f in faults] == [FaultKind.EEPROM_INVALID]
     assert run.decoder.counters.crc_errors == 0
@@ -170,6 +173,7 @@ def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_
     second = new_script().at(5, hello(1)).at(10, GetConfig(request_id=2))
     restarted = simavr.run(40, second, eeprom=eeprom)
     assert FaultKind.EEPROM_INVALID not in [f.kind for f in restarted.messages(Fault)]
+    assert [i.config_source for i in restarted.messages(DeviceInfo)] == [ConfigSource.EEPROM] * 2
     config = restarted.messages(Config)
     assert config and config[0].eeprom_valid and not config[0].unsaved_changes
     channel = [c for c in restarted.messages(ChannelConfig) if c.channel == 2]
@@ -240,3 +244,76 @@ def test_a_hung_main_loop_is_reset_by_the_watchdog_and_says_so(
     assert 50_000 + 240_000 <= boots[1].end_us <= 50_000 + 280_000
     assert boots[1].frame.message.reset_cause & ResetCause.WATCHDOG
     assert FaultKind.WATCHDOG_RESET in [f.kind for f in run.messages(Fault)]
+
+
+def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_script, tmp_path: Path) -> None:
+    """GIVEN an EEPROM file holding a saved configuration with one byte of the image flipped WHEN the board
+    boots from it THEN DEVICE_INFO (at boot and on HELLO) says defaults_eeprom_invalid, a FAULT
+    eeprom_invalid is sent, and GET_CONFIG shows the datasheet default zero (512 x 16) for channel 2."""
+    eeprom = tmp_path / "eeprom.bin"
+    first = new_script().at(5, hello(1))
+    first.at(
+        10,
+        SetCalibration(
+            request_id=2, channel=2, sensor=SensorType.ACS712_05B, zero_counts_x16=8300, gain_ppm=1_015_000
+        ),
+    )
+    first.at(15, SaveConfig(request_id=3))
+    for ms in range(100, 2000, 100):
+        first.at(ms, Heartbeat(host_uptime_ms=ms))
+    saved = simavr.run(2000, first, eeprom=eeprom)
+    assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
+    image = bytearray(eeprom.read_bytes())
+    assert len(image) == 4096 and image[8] != 0xFF
+    image[8] ^= 0x40
+    eeprom.write_bytes(bytes(image))
+
+    second = new_script().at(5, hello(4)).at(10, GetConfig(request_id=5))
+    restarted = simavr.run(40, second, eeprom=eeprom)
+    infos = restarted.messages(DeviceInfo)
+    assert [i.request_id for i in infos] == [0, 4]
+    assert all(i.config_source == ConfigSource.DEFAULTS_EEPROM_INVALID for i in infos)
+    assert FaultKind.EEPROM_INVALID in [f.kind for f in restarted.messages(Fault)]
+    config = restarted.messages(Config)
+    assert config and not config[0].eeprom_valid
+    channel = [c for c in restarted.messages(ChannelConfig) if c.channel == 2]
+    assert channel and channel[0].zero_counts_x16 == 512 * 16
+
+
+def test_a_hash_mismatch_is_answered_with_device_info_then_nak(simavr, new_script) -> None:
+    """GIVEN a booted board WHEN a host with another definition hash says HELLO (request 7) at 10 ms THEN the
+    board answers DEVICE_INFO echoing request 7 with its own hash, then NAK hash_mismatch, sends no tables,
+    keeps its boot relay levels and streams nothing."""
+    other = Hello(
+        request_id=7, protocol_version=PROTOCOL_VERSION, definition_hash=DEFINITION_HASH ^ 0x5A5A5A5A
+    )
+    run = simavr.run(60, new_script().at(10, other))
+    answers = [t for t in run.frames if t.end_us > 10_000 and not isinstance(t.frame.message, Status)]
+    kinds = [type(t.frame.message) for t in answers]
+    assert kinds == [DeviceInfo, Nak]
+    info, nak = answers[0].frame.message, answers[1].frame.message
+    assert info.request_id == 7 and info.definition_hash == DEFINITION_HASH
+    assert nak.request_id == 7 and nak.result == ResultCode.HASH_MISMATCH and nak.field_index == 2
+    assert [value for _, value in run.porta] == [BOOT_LEVELS]
+    assert not run.messages(Telemetry)
+
+
+def test_a_restarted_host_reusing_request_ids_is_not_answered_from_the_old_session(
+    simavr, new_script
+) -> None:
+    """GIVEN a session in which CONFIGURE_STREAM request 2 started a 200 Hz stream WHEN the host restarts
+    without resetting the board (HELLO 1 again) and sends its request 2 to stop the stream THEN the board
+    executes it: no TELEMETRY ends later than 2 ms after the command."""
+    script = (
+        new_script()
+        .at(5, hello(1))
+        .at(10, ConfigureStream(request_id=2, rate_hz=200, averaging_samples=1, channel_mask=0x01))
+        .at(40, hello(1))
+        .at(50, ConfigureStream(request_id=2, rate_hz=0, averaging_samples=1, channel_mask=0x01))
+    )
+    run = simavr.run(120, script)
+    telemetry_end_us = [t.end_us for t in run.timed(Telemetry)]
+    assert len([t for t in telemetry_end_us if t < 40_000]) >= 5
+    assert telemetry_end_us and max(telemetry_end_us) < 52_000
+    acks = [a for a in run.messages(Ack) if a.request_id == 2]
+    assert len(acks) == 2

@@ -109,19 +109,46 @@ def test_realtime_board_runs_without_being_driven(
     ("args", "message"),
     [
         (["--rail", "motor_24v"], "NAME=NUMBER"),
+        (["--rail", "motor_24v=inf"], "NAME=NUMBER"),
         (["--rail", "warp_core=1"], "no current sensor on rail 'warp_core'"),
+        (["--voltage", "motor_24v=abc"], "NAME=NUMBER"),
+        (["--seed", "-1"], "0 .. 2^64-1"),
+        (["--profile", "nope"], "profile nope not found"),
         (["--firmware", "/nonexistent.elf"], "does not exist"),
+        (["--eeprom", "{tmp}/short.bin"], "not a 4096-byte EEPROM image; delete it or pass another file"),
+        (["--link", "{tmp}/no/such/dir/pdms0"], "cannot create link"),
+        (["--link", "{tmp}"], "exists and is not a symlink"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(
     args: list[str], message: str, harness_path: Path, selftest_elf: Path, tmp_path: Path
 ) -> None:
-    """GIVEN a malformed --rail, an unknown rail or a missing firmware
+    """GIVEN a malformed or non-finite --rail/--voltage, an unknown rail, a negative seed, an unknown
+    profile, a missing firmware, an EEPROM image of the wrong size, a link in a missing folder or on an
+    existing directory
     WHEN `pnav board` starts
-    THEN it exits with 2 and one error line naming the problem."""
+    THEN it exits with 2 and one error line naming the problem (and the fix), and leaves no link behind."""
+    (tmp_path / "short.bin").write_bytes(b"\x00" * 10)
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     firmware = [] if "--firmware" in args else ["--firmware", str(selftest_elf)]
-    process = pnav_board([*firmware, "--link", str(tmp_path / "bad0"), *args], harness_path)
+    link = [] if "--link" in args else ["--link", str(tmp_path / "bad0")]
+    process = pnav_board([*firmware, *link, *args], harness_path)
     _, err = process.communicate("", timeout=30)
     assert process.returncode == 2
     assert message in err
-    assert len([line for line in err.splitlines() if "error:" in line]) == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pnav board: error: "), err
+    assert not (tmp_path / "bad0").exists()
+
+
+def test_help_names_every_option_of_the_issue(harness_path: Path) -> None:
+    """GIVEN the installed CLI
+    WHEN `pnav board --help` runs
+    THEN it exits 0 and documents --firmware ELF, --link PATH, --realtime, --rail NAME=AMPS and --eeprom FILE,
+    and says how lock-step time is driven."""
+    process = pnav_board(["--help"], harness_path)
+    out, _ = process.communicate("", timeout=30)
+    assert process.returncode == 0
+    for option in ("--firmware ELF", "--link PATH", "--realtime", "--rail NAME=AMPS", "--eeprom FILE"):
+        assert option in out
+    assert "advance" in out and "lock-step" in out

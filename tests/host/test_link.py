@@ -100,6 +100,29 @@ def test_hash_mismatch_is_refused_with_both_hashes(tmp_path: Path, profile: Boar
         other.close()
 
 
+def test_nak_without_any_device_info_is_still_a_clear_refusal(profile: BoardProfile) -> None:
+    """GIVEN a board that NAKs the HELLO hash_mismatch without ever telling its hash (no boot
+    announcement, no DEVICE_INFO) WHEN the host reports it THEN the one line says the board's hash was not
+    told, gives the host's hash, and says how to flash and how to see the board's hash."""
+    from pnav.clock import ManualClock
+
+    board = Board("/dev/pdms-unused", profile, ManualClock())  # the core alone: no port is opened
+    core = board.core
+    core.open(0.0)
+    (hello,) = [frame.message for frame in wire.FrameDecoder().feed(core.take_output())]
+    nak = wire.Nak(
+        request_id=hello.request_id,
+        command_id=wire.MsgId.HELLO,
+        result=wire.ResultCode.HASH_MISMATCH,
+        field_index=2,
+    )
+    core.receive(wire.encode_frame(nak, 1), 0.01)
+    assert core.state is LinkState.REFUSED
+    message = str(board.refusal_error())
+    assert "board hash not told" in message and f"host hash 0x{wire.DEFINITION_HASH:08X}" in message
+    assert "\n" not in message and "flash" in message and "reset the board" in message
+
+
 def test_reconnect_after_unplug_with_backoff(fake: FakeBoard, profile: BoardProfile) -> None:
     """GIVEN a connected board WHEN the cable is pulled for 1 s and put back
     THEN the host notices, retries opening with delays that double up to the backoff's maximum,

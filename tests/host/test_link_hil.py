@@ -356,14 +356,15 @@ def test_host_that_stops_polling_lets_the_board_fail_safe(virtual: Any, profile:
         assert board.relay_states()["motors"] is False
 
 
-def test_other_hash_without_a_boot_announcement_is_still_clear(
+def test_other_hash_without_a_boot_announcement_names_both_hashes(
     virtual: Any, profile: BoardProfile, monkeypatch: Any
 ) -> None:
     """GIVEN the real firmware already booted and handshaken (so no boot DEVICE_INFO is coming) WHEN a
-    host of another definition connects THEN the firmware NAKs hash_mismatch without telling its hash,
-    and the one-line error says so, prints the host's hash and how to see the board's (reset it)."""
+    host of another definition connects THEN the firmware answers DEVICE_INFO before its NAK
+    hash_mismatch, and the one-line error prints the board's hash, the host's and the fix."""
+    board_hash = wire.DEFINITION_HASH
     connected_board(virtual, profile).close()
-    host_hash = wire.DEFINITION_HASH ^ 0x00FF00FF
+    host_hash = board_hash ^ 0x00FF00FF
     monkeypatch.setattr(wire, "DEFINITION_HASH", host_hash)
     clock = LockstepClock(virtual)
     board = Board(str(virtual.link_path), profile, clock)
@@ -371,6 +372,37 @@ def test_other_hash_without_a_boot_announcement_is_still_clear(
     with board, pytest.raises(HashMismatchError) as caught:
         board.connect(timeout_s=5.0)
     message = str(caught.value)
-    assert board.core.refusal is not None and board.core.refusal.board_hash is None
-    assert f"host hash 0x{host_hash:08X}" in message and "board hash not told" in message
-    assert "\n" not in message and "reset the board" in message and "flash" in message
+    assert f"board hash 0x{board_hash:08X}" in message and f"host hash 0x{host_hash:08X}" in message
+    assert "\n" not in message and "flash" in message
+
+
+def test_overcurrent_trip_is_reported_and_cleared(virtual: Any, profile: BoardProfile) -> None:
+    """GIVEN the motors on and a 1 A / 50 ms limit on the motor rail that trips the motors relay
+    WHEN 2 A flows THEN the real firmware opens the relay, a FAULT overcurrent reaches the host with the
+    channel, the telemetry's fault bit is set and the sample stream keeps its sequence;
+    WHEN the load is gone and the host clears the faults THEN the bit clears and the motors switch on."""
+    motors = profile.relay("motors")
+    virtual.set_rail_current("motor_24v", 0.0)
+    with connected_board(virtual, profile) as board:
+        board.set_limits(0, 1000, 50, 1 << motors.index)
+        board.set_relay("motors", True)
+        board.run_for(0.05)
+        assert virtual.relay_states()["motors"] is True
+        virtual.set_rail_current("motor_24v", 2.0)
+        period_s = 1.0 / profile.board.telemetry_rate_hz
+        windows = list(board.samples(0.05 + 20 * period_s))
+        assert virtual.relay_states()["motors"] is False
+        trips = [event.fault for event in board.faults if event.fault.kind == wire.FaultKind.OVERCURRENT]
+        assert len(trips) == 1 and trips[0].channel == 0
+        assert windows[-1].fault_flags & wire.FaultFlags.OVERCURRENT
+        assert not windows[-1].relay_state >> motors.index & 1
+        seqs = [window.sample_seq for window in windows]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs))) and len(seqs) >= 15
+        virtual.set_rail_current("motor_24v", 0.0)
+        board.run_for(0.1)
+        board.clear_faults()
+        board.set_relay("motors", True)
+        board.run_for(0.05)
+        assert virtual.relay_states()["motors"] is True
+        assert board.last_sample is not None
+        assert not board.last_sample.fault_flags & wire.FaultFlags.OVERCURRENT

@@ -289,3 +289,21 @@ def test_any_line_parses_or_raises_malformed_only(tokens: list[str]) -> None:
     except MalformedLineError:
         return
     assert json.loads(json.dumps(sample.to_json(), allow_nan=False))["unknown"] == list(sample.unknown)
+
+
+def test_cli_live_without_tegrastats_is_one_line_exit_2(tmp_path: Path) -> None:
+    """GIVEN a machine without tegrastats (PATH holds none) WHEN `pnav tegrastats --live` THEN exit 2 with
+    one line saying it was not found and what to use instead."""
+    if Path("/usr/bin/tegrastats").exists():
+        pytest.skip("this machine is a Jetson: tegrastats exists")
+    env = {**os.environ, "PATH": str(tmp_path)}
+    result = subprocess.run(
+        [sys.executable, "-m", "pnav", "tegrastats", "--live", "--json", "--count", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        check=False,
+    )
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert "tegrastats was not found" in result.stderr and "ina3221" in result.stderr

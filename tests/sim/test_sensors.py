@@ -24,10 +24,15 @@ def test_acs712_05b_transfer_function() -> None:
 
 def test_acs712_is_ratiometric() -> None:
     """GIVEN ACS712s on 4.8 V and 5.2 V supplies
-    WHEN they carry no current
-    THEN each outputs half its own supply."""
-    assert acs712("05b", vcc_mv=4800.0).output_mv(0.0) == pytest.approx(2400.0)
-    assert acs712("20a", vcc_mv=5200.0).output_mv(0.0) == pytest.approx(2600.0)
+    WHEN they carry no current, then 2 A
+    THEN each outputs half its own supply, its sensitivity scales with the supply too (185 mV/A at 5 V
+    is 177.6 mV/A at 4.8 V), and the fraction of VCC an ADC on the same supply sees does not change."""
+    low, high = acs712("05b", vcc_mv=4800.0), acs712("20a", vcc_mv=5200.0)
+    assert low.output_mv(0.0) == pytest.approx(2400.0)
+    assert high.output_mv(0.0) == pytest.approx(2600.0)
+    assert low.output_mv(2.0) - low.output_mv(0.0) == pytest.approx(2 * 177.6)
+    assert low.output_mv(2.0) / 4800.0 == pytest.approx(acs712("05b").output_mv(2.0) / 5000.0)
+    assert low.value_from_mv(low.output_mv(-1.5)) == pytest.approx(-1.5)
 
 
 @pytest.mark.parametrize(

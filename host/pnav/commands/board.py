@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -26,10 +27,20 @@ def _assignment(text: str) -> tuple[str, float]:
     try:
         number = float(value)
     except ValueError:
-        number = float("nan")
-    if not sep or not name or number != number:
+        number = math.nan
+    if not sep or not name or not math.isfinite(number):
         raise argparse.ArgumentTypeError(f"{text!r} is not NAME=NUMBER (e.g. motor_24v=1.5)")
     return name, number
+
+
+def _seed(text: str) -> int:
+    try:
+        seed = int(text)
+    except ValueError:
+        seed = -1
+    if not 0 <= seed < 2**64:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number 0 .. 2^64-1")
+    return seed
 
 
 def register(subparsers: Any) -> None:
@@ -64,7 +75,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--eeprom", metavar="FILE", help="EEPROM image kept across runs (4096 bytes)")
     parser.add_argument("--profile", default="donkey", help="robot profile for channels and relays")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    parser.add_argument("--seed", type=_seed, default=0, help="seed of the sensor noise (>= 0)")
     parser.set_defaults(handler=run)
 
 

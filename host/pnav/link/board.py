@@ -153,8 +153,8 @@ class Board:
         elif refusal.board_version is not None:
             board = f"board hash unknown, board version {refusal.board_version}"
         else:
-            # The firmware NAKs a HELLO with a foreign hash without a DEVICE_INFO; it tells its hash only
-            # in the boot announcement, which a DTR reset at open (a real Mega) provokes.
+            # A firmware that NAKs a foreign hash without answering DEVICE_INFO first (older builds)
+            # tells its hash only in its boot announcement, which a DTR reset at open provokes.
             board = "board hash not told (it announces it at boot)"
             fix += "; to see the board's hash, reset the board while pnav connects"
         what = "protocol version" if refusal.reason == "protocol version mismatch" else "protocol definition"

@@ -124,7 +124,7 @@ Board::Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& ee
       next_answer_(0) {
   default_config(&config_);
   for (uint8_t i = 0; i < kChannelCount; i++) {
-    last_mean_[i] = last_min_[i] = last_max_[i] = 0;
+    telemetry_.mean_milli[i] = telemetry_.min_milli[i] = telemetry_.max_milli[i] = 0;
     calibration_sum_[i] = 0;
     calibration_count_[i] = 0;
   }
@@ -133,7 +133,7 @@ Board::Board(Clock& clock, DigitalOutputs& relays, ByteStream& link, NvStore& ee
 
 void Board::begin(uint8_t reset_cause_bits) {
   LoadResult loaded = store_.load(&config_);
-  config_source_ = loaded == LoadResult::kLoaded ? ConfigSource::kEeprom
+  config_source_ = loaded == LoadResult::kLoaded  ? ConfigSource::kEeprom
                    : loaded == LoadResult::kBlank ? ConfigSource::kDefaultsEepromBlank
                                                   : ConfigSource::kDefaultsEepromInvalid;
   apply_config();
@@ -260,9 +260,9 @@ bool Board::poll() {
   return true;
 }
 
-// Kept out of line: inlined into poll() the register pressure made a 1 kHz telemetry iteration take
-// 1.46 ms instead of 1.2 ms on the AVR (measured in simavr).
-__attribute__((noinline)) void Board::drain_samples() {
+// Out of line (PDMS_OUT_OF_LINE): inlined into poll() the register pressure made a 1 kHz telemetry
+// iteration take 1.46 ms instead of 1.2 ms on the AVR (measured in simavr).
+void Board::drain_samples() {
   uint8_t channel = 0;
   uint16_t raw = 0;
   for (uint16_t i = 0; i < SampleRing::kCapacity && samples_.pop(&channel, &raw); i++) {
@@ -658,40 +658,45 @@ void Board::send_pending() {
   }
 }
 
-__attribute__((noinline)) void Board::send_telemetry() {
-  Telemetry t;
-  t.timestamp_us = now_us_;
-  t.sample_seq = sample_seq_++;
-  t.relay_state = relays_.state();
-  t.fault_flags = fault_flags_;
-  t.channel_mask = config_.stream.channel_mask;
-  uint16_t fewest = 0xFFFF;
-  uint8_t bit = 1;
-  for (uint8_t i = 0; i < kChannelCount; i++, bit = static_cast<uint8_t>(bit << 1)) {
-    const ChannelWindow& window = decimator_.take(i);
-    if (t.channel_mask & bit) {
-      if (window.count != 0) {
-        const ChannelConverter& converter = converters_[i];
-        last_mean_[i] = saturate_i16(converter.from_q4(static_cast<int32_t>(mean_q4(window))));
-        if (window.min_count == window.max_count) {  // one sample, or a flat window: one conversion
-          last_min_[i] = last_max_[i] = last_mean_[i];
-        } else {
-          last_min_[i] = saturate_i16(converter.from_count(window.min_count));
-          last_max_[i] = saturate_i16(converter.from_count(window.max_count));
-        }
-      }
-      if (window.count < fewest) fewest = window.count;
-    }
-    t.mean_milli[i] = last_mean_[i];
-    t.min_milli[i] = last_min_[i];
-    t.max_milli[i] = last_max_[i];
-  }
-  t.window_samples = static_cast<uint8_t>(fewest > 0xFF ? (t.channel_mask ? 0xFF : 0) : fewest);
-  if (send(t, true)) {
+void Board::send_telemetry() {
+  telemetry_.timestamp_us = now_us_;
+  telemetry_.sample_seq = sample_seq_++;
+  telemetry_.relay_state = relays_.state();
+  telemetry_.fault_flags = fault_flags_;
+  telemetry_.channel_mask = config_.stream.channel_mask;
+  telemetry_.window_samples = update_telemetry_values();
+  if (send(telemetry_, true)) {
     counters_.telemetry_sent++;
   } else {
     counters_.tx_dropped++;
   }
+}
+
+// Converts the windows of the streamed channels into telemetry_; returns the fewest conversions
+// in a streamed window (0xFF for more).
+uint8_t Board::update_telemetry_values() {
+  uint8_t mask = config_.stream.channel_mask;
+  uint16_t fewest = 0xFFFF;
+  uint8_t bit = 1;
+  for (uint8_t i = 0; i < kChannelCount; i++, bit = static_cast<uint8_t>(bit << 1)) {
+    const ChannelWindow& window = decimator_.take(i);  // every channel: unstreamed ones restart
+    if (!(mask & bit)) continue;
+    if (window.count < fewest) fewest = window.count;
+    if (window.count == 0) continue;
+    const ChannelConverter& converter = converters_[i];
+    if (window.min_count == window.max_count) {
+      // One sample, or a flat window: the mean is exactly that count, one conversion for all three.
+      int16_t value = saturate_i16(converter.from_count(window.min_count));
+      telemetry_.mean_milli[i] = telemetry_.min_milli[i] = telemetry_.max_milli[i] = value;
+    } else {
+      telemetry_.mean_milli[i] =
+          saturate_i16(converter.from_q4(static_cast<int32_t>(mean_q4(window))));
+      telemetry_.min_milli[i] = saturate_i16(converter.from_count(window.min_count));
+      telemetry_.max_milli[i] = saturate_i16(converter.from_count(window.max_count));
+    }
+  }
+  if (mask == 0) return 0;
+  return static_cast<uint8_t>(fewest > 0xFF ? 0xFF : fewest);
 }
 
 void Board::send_status() {
@@ -736,7 +741,7 @@ void Board::send_device_info(uint16_t request_id) {
 }
 
 template <typename Message>
-__attribute__((noinline)) bool Board::send(const Message& message, bool is_telemetry) {
+bool Board::send(const Message& message, bool is_telemetry) {
   uint8_t frame[kMaxFrameBytes];
   size_t length = encode(message, tx_seq_, frame, sizeof(frame));
   size_t needed = length + (is_telemetry ? kTelemetryReserveBytes : 0);

@@ -12,6 +12,16 @@
 #include "pdms_sampling.h"
 #include "pdms_sensors.h"
 
+// For the hot paths: on the AVR, a function inlined or cloned into its caller shares that caller's
+// registers and spills to a stack frame too large for cheap addressing (measured in simavr: an
+// 8-channel TELEMETRY took 6,850 cycles inlined into one function). Declarations carry it: GCC
+// ignores it on an out-of-class template definition.
+#if defined(__GNUC__) && !defined(__clang__)
+#define PDMS_OUT_OF_LINE __attribute__((noinline, noclone))
+#else
+#define PDMS_OUT_OF_LINE __attribute__((noinline))
+#endif
+
 namespace pdms {
 
 struct FirmwareIdentity {
@@ -88,16 +98,17 @@ class Board {
   void remember(uint16_t request_id, uint8_t command_id, ResultCode result, uint8_t field_index);
   void forget_answers();
 
-  void drain_samples();
+  PDMS_OUT_OF_LINE void drain_samples();
   void finish_calibration();
   void finish_save();
   void send_pending();
-  void send_telemetry();
+  PDMS_OUT_OF_LINE void send_telemetry();
+  PDMS_OUT_OF_LINE uint8_t update_telemetry_values();
   void send_status();
   void send_fault(FaultKind kind, uint8_t channel, int16_t value_milli);
   void send_device_info(uint16_t request_id);
   template <typename Message>
-  bool send(const Message& message, bool is_telemetry);
+  PDMS_OUT_OF_LINE bool send(const Message& message, bool is_telemetry);
 
   Clock& clock_;
   DigitalOutputs& outputs_;
@@ -129,9 +140,8 @@ class Board {
   uint32_t next_telemetry_us_;
   uint32_t telemetry_period_us_;
   uint32_t next_status_us_;
-  int16_t last_mean_[kChannelCount];
-  int16_t last_min_[kChannelCount];
-  int16_t last_max_[kChannelCount];
+  // The next TELEMETRY; a channel without new conversions repeats its last values.
+  Telemetry telemetry_;
 
   // A command whose answer takes more than one iteration (calibration, save, info sequences).
   uint16_t busy_request_id_;
