@@ -74,10 +74,13 @@ class BoardRig {
     run_us(duration_ms * 1000u, 1000, heartbeat_ms);
   }
 
+  // The board sends one frame of the 18-frame answer per iteration: at most 40 ms here.
   void handshake(uint16_t request_id = 1) {
+    size_t acks_before = received<Ack>().size();
     send(Hello{request_id, kProtocolVersion, kDefinitionHash});
-    run_ms(2);
-    ASSERT_TRUE(has_ack(request_id, MsgId::kHello)) << "handshake failed";
+    for (int ms = 0; ms < 40 && received<Ack>().size() == acks_before; ms++) run_ms(1);
+    ASSERT_TRUE(received<Ack>().size() > acks_before && has_ack(request_id, MsgId::kHello))
+        << "handshake failed";
     last_heartbeat_us = clock.now;
   }
 

@@ -185,6 +185,26 @@ TEST(BoardHandshake, AHelloFromAnotherProtocolVersionIsNakedSoThePeerLearnsWhy) 
   EXPECT_EQ(rig.board->decoder().counters().bad_version, 1u);
 }
 
+TEST(BoardHandshake, TheHandshakeAnswerGoesOutOneFramePerIterationSoTheLoopStaysShort) {
+  // GIVEN a booted board with an empty transmit queue
+  BoardRig rig;
+  rig.boot();
+  rig.frames.clear();
+  // WHEN HELLO arrives and the board runs one iteration
+  rig.send(Hello{9, kProtocolVersion, kDefinitionHash});
+  rig.run_us(1, 1);
+  // THEN only DEVICE_INFO is out; each further iteration adds one frame, the ACK after the 18th
+  ASSERT_EQ(rig.frames.size(), 1u);
+  EXPECT_EQ(rig.frames[0].id, MsgId::kDeviceInfo);
+  for (size_t iteration = 2; iteration <= 18; iteration++) {
+    rig.run_us(1, 1);
+    ASSERT_EQ(rig.frames.size(), iteration);
+  }
+  EXPECT_EQ(rig.frames.back().id, MsgId::kAck);
+  rig.run_us(5, 1);
+  EXPECT_EQ(rig.frames.size(), 18u);
+}
+
 TEST(BoardHandshake, HelloIsAnsweredWithTheTablesThenAckEvenThroughASmallQueue) {
   // GIVEN a transmit queue that holds only 80 bytes at a time (the host drains it each millisecond)
   BoardRig rig;
@@ -511,6 +531,7 @@ TEST(BoardEeprom, SavedConfigurationSurvivesARebootAndReportsValid) {
   rig.send(SetCalibration{60, 2, SensorType::kAcs712_20a, 8200, 1010000});
   rig.send(SetLimits{61, 2, 2500, 20, 0x04});
   rig.send(SetFailsafe{62, 1500, 0x0A, 0x02});
+  rig.send(ConfigureStream{65, 250, 4, 0x0F});
   rig.run_ms(2, 100);
   // WHEN SAVE_CONFIG runs THEN it is acknowledged only after the image is written and verified
   rig.send(SaveConfig{63});
@@ -528,13 +549,16 @@ TEST(BoardEeprom, SavedConfigurationSurvivesARebootAndReportsValid) {
   EXPECT_EQ(again.board->relay_state(), 0x02);
   again.handshake();
   again.send(GetConfig{64});
-  again.run_ms(5);
+  again.run_ms(20);
   std::vector<Config> configs = again.received<Config>();
   ASSERT_EQ(configs.size(), 1u);
   EXPECT_TRUE(configs[0].eeprom_valid);
   EXPECT_FALSE(configs[0].unsaved_changes);
   EXPECT_EQ(configs[0].heartbeat_timeout_ms, 1500);
   EXPECT_EQ(configs[0].safe_relay_state, 0x0A);
+  EXPECT_EQ(configs[0].rate_hz, 250);  // the stream settings are saved too
+  EXPECT_EQ(configs[0].averaging_samples, 4);
+  EXPECT_EQ(configs[0].channel_mask, 0x0F);
   std::vector<ChannelConfig> channels = again.received<ChannelConfig>();
   ASSERT_EQ(channels.size(), 8u);
   EXPECT_EQ(channels[2].sensor, SensorType::kAcs712_20a);

@@ -41,6 +41,7 @@
 #define EEPROM_SIZE 4096
 #define TX_BUFFER_SIZE 65536
 #define RX_BUFFER_SIZE 65536
+#define TX_CHUNK_BYTES 4096
 #define MAX_VECTORS 64
 /* A lock-step reader starved by a loaded machine must not count as absent. */
 #define READER_TIMEOUT_MS 5000
@@ -229,7 +230,9 @@ static int apply_fault(wire_fault_t* f, uint8_t* byte) {
 
 static int pty_open(harness_t* h) {
   if (openpty(&h->master_fd, &h->slave_fd, h->slave_name, NULL, NULL) < 0) {
-    fprintf(stderr, "pnav-hil-harness: openpty failed: %s\n", strerror(errno));
+    fprintf(stderr,
+            "pnav-hil-harness: openpty failed: %s; check /dev/pts is mounted and ptys are left\n",
+            strerror(errno));
     return -1;
   }
   struct termios tio;
@@ -242,7 +245,10 @@ static int pty_open(harness_t* h) {
   fcntl(h->slave_fd, F_SETFD, FD_CLOEXEC);
   unlink(h->link_path);
   if (symlink(h->slave_name, h->link_path) < 0) {
-    fprintf(stderr, "pnav-hil-harness: cannot create link %s: %s\n", h->link_path, strerror(errno));
+    fprintf(stderr,
+            "pnav-hil-harness: cannot create link %s: %s; choose a path in an existing, writable "
+            "folder\n",
+            h->link_path, strerror(errno));
     close(h->master_fd);
     close(h->slave_fd);
     return -1;
@@ -564,7 +570,12 @@ static int eeprom_load(harness_t* h) {
   memset(h->eeprom_saved, 0xFF, EEPROM_SIZE);
   if (!h->eeprom_path) return 0;
   FILE* f = fopen(h->eeprom_path, "rb");
-  if (!f) return errno == ENOENT ? 0 : -1;
+  if (!f && errno == ENOENT) return 0; /* a new board: erased EEPROM, the file is made at exit */
+  if (!f) {
+    fprintf(stderr, "pnav-hil-harness: cannot read EEPROM file %s: %s; pass a readable file\n",
+            h->eeprom_path, strerror(errno));
+    return -1;
+  }
   size_t n = fread(h->eeprom_saved, 1, EEPROM_SIZE, f);
   int extra = fgetc(f);
   fclose(f);
@@ -630,11 +641,15 @@ static int wait_rx(harness_t* h, uint64_t total) {
   return 0;
 }
 
+/* Paced, the pty is served at every slice (latency matters). In lock-step the host's bytes were
+ * read when the advance began (they enter the UART at the same simulated time on every run) and
+ * output is handed over in chunks, all of it before the advance is acknowledged: a client woken
+ * every 100 us of simulated time spent more CPU than the simulation itself. */
 static void service_io(harness_t* h) {
   stop_unmodelled_timers(h);
-  pty_read(h);
+  if (h->realtime) pty_read(h);
   uart_feed(h);
-  pty_write(h);
+  if (h->realtime || h->tx_len >= TX_CHUNK_BYTES) pty_write(h);
   wait_for_reader(h);
   uart_fix_timing(h);
   eeprom_autosave(h);
@@ -665,6 +680,7 @@ static void step_until(harness_t* h, avr_cycle_count_t target) {
 /* Runs simulated time up to target, servicing the pty every service_cycles; paced if realtime. */
 static void run_until(harness_t* h, avr_cycle_count_t target) {
   double started = wall_s(), started_cpu = cpu_s();
+  pty_read(h);
   service_io(h);
   while (h->avr->cycle < target && !h->quit) {
     avr_cycle_count_t slice_end = h->avr->cycle + h->service_cycles;
@@ -1020,7 +1036,9 @@ int main(int argc, char** argv) {
     }
   }
   if (!firmware_path || !h->link_path || !(mhz > 0 && mhz <= 32)) {
-    fprintf(stderr, "pnav-hil-harness: --firmware and --link are required (--mhz 0..32)\n");
+    fprintf(
+        stderr,
+        "pnav-hil-harness: --firmware and --link are required; pass both (and --mhz in 0..32)\n");
     usage(stderr);
     return 2;
   }

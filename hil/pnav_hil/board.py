@@ -31,7 +31,7 @@ from pnav_sim.sensors import SensorModel, sensor_from_channel
 
 ADC_CHANNELS = 8
 REPLY_TIMEOUT_S = 30.0
-# Lock-step runs at ~3.5x real time on these machines; allow a loaded 2-core box 0.1x before giving up.
+# Lock-step runs at ~2.5x real time on these machines; allow a loaded 2-core box 0.1x before giving up.
 MIN_SPEED_FACTOR = 0.1
 
 

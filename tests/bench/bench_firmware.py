@@ -154,6 +154,53 @@ def run() -> list[dict[str, Any]]:
                 },
             ]
 
+        # Where the cycles go at the heaviest load (8 channels at 1 kHz, 1 Mbaud): cycles spent per program
+        # address over one second of streaming, summed by function.
+        profile_from_ms, profile_ms = 200, 1200
+        profiled = simavr.run(
+            profile_ms, stream(1000, 1, 0xFF, profile_ms), elf=elf, profile_from_ms=profile_from_ms
+        )
+        by_function = sim.cycles_by_function(elf, profiled.profile_cycles)
+        profiled_cycles = sum(by_function.values())
+        profiled_s = profiled_cycles / F_CPU_HZ
+        after_us = profile_from_ms * 1000
+        frames = sum(1 for t in profiled.timed(Telemetry) if t.end_us > after_us)
+        uart_bytes = sum(1 for t in profiled.uart_byte_us if t > after_us)
+        conversions = profiled.adc_conversions * profiled_s / (profiled.cycles / F_CPU_HZ)  # a steady rate
+        shares = [
+            (
+                "TELEMETRY encode (codec: fields, CRC-16, COBS)",
+                "bool pdms::Board::send<pdms::Telemetry>",
+                frames,
+                "frame",
+            ),
+            (
+                "TELEMETRY values (windows -> milli-units)",
+                "pdms::Board::update_telemetry_values",
+                frames,
+                "frame",
+            ),
+            ("UART transmit interrupt", "__vector_26", uart_bytes, "byte sent"),
+            ("ADC interrupt", "__vector_29", conversions, "conversion"),
+            (
+                "sample drain (ring, decimator, trip check; also idle calls)",
+                "pdms::Board::drain_samples",
+                conversions,
+                "conversion",
+            ),
+            ("frame copy into the transmit ring", "memcpy", frames, "frame"),
+        ]
+        for label, symbol, count, per in shares:
+            cycles = sum(c for name, c in by_function.items() if name.startswith(symbol))
+            results.append(
+                {
+                    "name": f"CPU at 8 ch x 1 kHz: {label}",
+                    "value": 100 * cycles / profiled_cycles,
+                    "unit": "%",
+                    "note": f"{cycles / max(count, 1):.0f} cycles per {per}",
+                }
+            )
+
         # Step latency: 0 -> 2 A on the INA169 (2000 mV) at 600 ms, streaming 1 kHz.
         step_ms = 600
         script = stream(1000, 1, 0xFF, 1000)

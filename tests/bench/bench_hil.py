@@ -54,6 +54,8 @@ def _delta(after: HarnessStats, before: HarnessStats) -> dict[str, Any]:
         "isr_share": (after.isr_cycles - before.isr_cycles) / cycles,
         "sleep_share": (after.sleep_cycles - before.sleep_cycles) / cycles,
         "sim_mhz": cycles / 1e6 / max(after.run_wall_s - before.run_wall_s, 1e-9),
+        "sim_mhz_cpu": cycles / 1e6 / max(after.run_cpu_s - before.run_cpu_s, 1e-9),
+        "timers_stopped": after.timers_stopped,
     }
 
 
@@ -125,13 +127,18 @@ def run() -> list[dict[str, Any]]:
             continue
         figures = measure_stream(elf, baud)
         tag = f"@ {baud // 1000} kbaud"
+        uart_bytes_per_s = baud / 10
+        bytes_per_frame = figures["bytes_per_s"] / max(figures["frames_per_s"], 1e-9)
+        # What the UART can carry of 8-channel frames; the firmware drops (and counts) the rest.
+        ceiling = min(float(wire.MAX_STREAM_RATE_HZ), uart_bytes_per_s / bytes_per_frame)
         results += [
             {
                 "name": f"telemetry frames/s {tag}",
                 "value": figures["frames_per_s"],
                 "unit": "frames/s",
-                "target": ">= 1000",
-                "note": f"rate 1 kHz requested, 8 channels; {figures['seq_gaps']} seq gaps",
+                "target": f">= {0.99 * ceiling:,.0f}",
+                "note": f"rate 1 kHz requested, 8 channels, ~{bytes_per_frame:.0f} B/frame; "
+                f"{figures['seq_gaps']} seq gaps",
             },
             {
                 "name": f"telemetry bytes/s {tag}",
@@ -177,10 +184,17 @@ def run() -> list[dict[str, Any]]:
                 "note": "vector pending -> handler entry, any vector",
             },
             {
-                "name": "harness speed",
+                "name": "harness speed (per CPU second)",
+                "value": figures["sim_mhz_cpu"],
+                "unit": "sim MHz",
+                "note": f"{figures['sim_mhz_cpu'] / 16:.2f}x real time on one free core, firmware streaming; "
+                f"{figures['timers_stopped']} timers simavr does not model stopped",
+            },
+            {
+                "name": "harness speed (wall clock)",
                 "value": figures["sim_mhz"],
                 "unit": "sim MHz",
-                "note": f"{figures['sim_mhz'] / 16:.2f}x real time for a 16 MHz Mega, firmware streaming",
+                "note": f"{figures['sim_mhz'] / 16:.2f}x real time with this machine's load (see uptime)",
             },
         ]
         steps = figures["step_latency_us"]

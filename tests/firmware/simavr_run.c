@@ -96,7 +96,8 @@ static int hex_nibble(char c) {
 
 int main(int argc, char** argv) {
   if (argc < 3) {
-    fprintf(stderr, "usage: %s FIRMWARE.elf RUN_MS [adc:CH=MV] [in:MS:HEX] [eeprom:FILE]\n",
+    fprintf(stderr,
+            "usage: %s FIRMWARE.elf RUN_MS [adc:CH=MV] [in:MS:HEX] [eeprom:FILE] [profile:MS]\n",
             argv[0]);
     return 2;
   }

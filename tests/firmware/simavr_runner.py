@@ -5,6 +5,7 @@ sent with the Python codec. Used by tests/firmware (through conftest.py) and tes
 
 from __future__ import annotations
 
+import bisect
 import os
 import shutil
 import subprocess
@@ -37,6 +38,8 @@ class SimRun:
     decoder: FrameDecoder
     uart_bytes: int = 0
     watch_hits: int = 0
+    profile_cycles: dict[int, int] = field(default_factory=dict)  # program address -> cycles spent
+    uart_byte_us: list[int] = field(default_factory=list)  # simulated time of every byte sent
 
     def messages(self, kind: type[Message]) -> list[Message]:
         return [t.frame.message for t in self.frames if isinstance(t.frame.message, kind)]
@@ -72,6 +75,7 @@ class Simavr:
         adc_steps: list[tuple[int, int, int]] | None = None,
         watch_address: int | None = None,
         jump: tuple[int, int] | None = None,
+        profile_from_ms: int | None = None,
     ) -> SimRun:
         args = [str(self.runner), str(elf), str(run_ms)]
         args += [f"adc:{channel}={mv}" for channel, mv in sorted((adc_mv or {}).items())]
@@ -83,6 +87,8 @@ class Simavr:
             args.append(f"watch:{watch_address:x}")
         if jump is not None:
             args.append(f"jump:{jump[0]}:{jump[1]:x}")
+        if profile_from_ms is not None:
+            args.append(f"profile:{profile_from_ms}")
         result = subprocess.run(args, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=True)
         return parse_run(result.stdout.splitlines())
 
@@ -93,6 +99,8 @@ def parse_run(lines: Iterable[str]) -> SimRun:
     porta: list[tuple[int, int]] = []
     pending = bytearray()
     cycles = conversions = count = hits = 0
+    profile: dict[int, int] = {}
+    byte_us: list[int] = []
     for line in lines:
         parts = line.split()
         if not parts:
@@ -101,18 +109,41 @@ def parse_run(lines: Iterable[str]) -> SimRun:
             byte = int(parts[2], 16)
             pending.append(byte)
             count += 1
+            byte_us.append(int(parts[1]))
             if byte == 0:
                 frames += [TimedFrame(int(parts[1]), frame) for frame in decoder.feed(bytes(pending))]
                 pending.clear()
         elif parts[0] == "P":
             porta.append((int(parts[1]), int(parts[2], 16)))
+        elif parts[0] == "C":
+            profile[int(parts[1], 16)] = int(parts[2])
         elif parts[0] == "W":
             hits = int(parts[1])
         elif parts[0] == "END":
             cycles, conversions = int(parts[1]), int(parts[2])
         elif parts[0] == "CRASH":
             raise AssertionError(f"the firmware crashed in simavr: {line}")
-    return SimRun(frames, porta, cycles, conversions, decoder, count, hits)
+    return SimRun(frames, porta, cycles, conversions, decoder, count, hits, profile, byte_us)
+
+
+def cycles_by_function(elf: Path, profile_cycles: dict[int, int]) -> dict[str, int]:
+    """Sums a run's per-address cycles by the function (avr-nm symbol with its size) holding each address."""
+    listing = subprocess.run(
+        ["avr-nm", "-C", "-n", "-S", str(elf)], capture_output=True, text=True, check=True
+    ).stdout
+    functions: list[tuple[int, int, str]] = []
+    for line in listing.splitlines():
+        parts = line.split(maxsplit=3)
+        if len(parts) == 4 and parts[2] in ("t", "T", "w", "W"):
+            functions.append((int(parts[0], 16), int(parts[1], 16), parts[3].split(" [clone")[0]))
+    starts = [start for start, _, _ in functions]
+    totals: dict[str, int] = {}
+    for address, cycles in profile_cycles.items():
+        i = bisect.bisect_right(starts, address) - 1
+        inside = i >= 0 and address < functions[i][0] + functions[i][1]
+        name = functions[i][2] if inside else "(outside any sized symbol)"
+        totals[name] = totals.get(name, 0) + cycles
+    return totals
 
 
 def symbol_address(elf: Path, name: str) -> int:

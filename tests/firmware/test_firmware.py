@@ -3,6 +3,8 @@
 These run the exact binary that is flashed (build/firmware/pdms.elf) on simavr's ATmega2560 at 16 MHz,
 in simulated time (deterministic: the analog inputs are constant and the host bytes arrive at fixed
 simulated milliseconds). The full rig with ptys and fault injection is hil/; this checks the build.
+Like a real host, the scripts send a command only after the handshake's answer (18 frames, about 6 ms at
+1 Mbaud after a HELLO at 5 ms) is over: meanwhile the board answers NAK busy.
 """
 
 from __future__ import annotations
@@ -115,12 +117,12 @@ def test_handshake_then_set_relays_switches_the_pins_before_the_ack(simavr, new_
 def test_streams_1khz_telemetry_with_the_converted_inputs(simavr, new_script) -> None:
     """GIVEN 1.000 A on the INA169 (1000 mV), +2.000 A on the first ACS712 (2500 + 370 mV) and 24 V on the
     motor divider (2182 mV) WHEN the host streams all 8 channels at 1 kHz for 1 s THEN frames arrive at
-    >= 950 per second with consecutive sample_seq, the values are within 2 % (+ one ADC step), and the ADC
-    makes >= 8000 conversions per second."""
+    >= 950 per second with consecutive sample_seq, the values are within 2 % (+ one ADC step), the ADC
+    makes >= 8000 conversions per second, and STATUS reports no drop, a measured loop time and free RAM."""
     script = (
         new_script()
         .at(5, hello(1))
-        .at(10, ConfigureStream(request_id=2, rate_hz=1000, averaging_samples=1, channel_mask=0xFF))
+        .at(20, ConfigureStream(request_id=2, rate_hz=1000, averaging_samples=1, channel_mask=0xFF))
     )
     for ms in range(100, 1100, 100):
         script.at(ms, Heartbeat(host_uptime_ms=ms))
@@ -137,6 +139,10 @@ def test_streams_1khz_telemetry_with_the_converted_inputs(simavr, new_script) ->
     assert run.adc_conversions / (run.cycles / 16e6) >= 8000
     status = run.messages(Status)
     assert status and status[-1].tx_dropped == 0 and status[-1].adc_overruns == 0
+    # the loop time and free RAM are measured on the chip: a loop is shorter than two frame periods, and
+    # the stack has what the 8 KiB leave after data + bss (RAM_BUDGET_BYTES at most)
+    assert 0 < status[-1].loop_time_max_us < 2000
+    assert 8192 - RAM_BUDGET_BYTES - 512 < status[-1].free_ram_bytes < 8192
 
 
 def test_heartbeat_silence_puts_the_relays_in_their_safe_state(simavr, new_script) -> None:
@@ -159,18 +165,18 @@ def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_
     eeprom = tmp_path / "eeprom.bin"
     first = new_script().at(5, hello(1))
     first.at(
-        10,
+        20,
         SetCalibration(
             request_id=2, channel=2, sensor=SensorType.ACS712_05B, zero_counts_x16=8300, gain_ppm=1_015_000
         ),
     )
-    first.at(15, SaveConfig(request_id=3))
+    first.at(25, SaveConfig(request_id=3))
     for ms in range(100, 2000, 100):
         first.at(ms, Heartbeat(host_uptime_ms=ms))
     saved = simavr.run(2000, first, eeprom=eeprom)
     assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
 
-    second = new_script().at(5, hello(1)).at(10, GetConfig(request_id=2))
+    second = new_script().at(5, hello(1)).at(20, GetConfig(request_id=2))
     restarted = simavr.run(40, second, eeprom=eeprom)
     assert FaultKind.EEPROM_INVALID not in [f.kind for f in restarted.messages(Fault)]
     assert [i.config_source for i in restarted.messages(DeviceInfo)] == [ConfigSource.EEPROM] * 2
@@ -183,7 +189,7 @@ def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_
 def test_reboot_command_restarts_the_board_with_a_software_reset_cause(simavr, new_script) -> None:
     """GIVEN a connected board WHEN the host sends REBOOT with the magic THEN the ACK comes, the board
     restarts through the watchdog and announces itself again with reset cause SOFTWARE."""
-    script = new_script().at(5, hello(1)).at(10, Reboot(request_id=2, confirm=REBOOT_MAGIC))
+    script = new_script().at(5, hello(1)).at(20, Reboot(request_id=2, confirm=REBOOT_MAGIC))
     run = simavr.run(100, script)
     infos = run.messages(DeviceInfo)
     assert any(a.request_id == 2 for a in run.messages(Ack))
@@ -253,12 +259,12 @@ def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_scrip
     eeprom = tmp_path / "eeprom.bin"
     first = new_script().at(5, hello(1))
     first.at(
-        10,
+        20,
         SetCalibration(
             request_id=2, channel=2, sensor=SensorType.ACS712_05B, zero_counts_x16=8300, gain_ppm=1_015_000
         ),
     )
-    first.at(15, SaveConfig(request_id=3))
+    first.at(25, SaveConfig(request_id=3))
     for ms in range(100, 2000, 100):
         first.at(ms, Heartbeat(host_uptime_ms=ms))
     saved = simavr.run(2000, first, eeprom=eeprom)
@@ -268,7 +274,7 @@ def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_scrip
     image[8] ^= 0x40
     eeprom.write_bytes(bytes(image))
 
-    second = new_script().at(5, hello(4)).at(10, GetConfig(request_id=5))
+    second = new_script().at(5, hello(4)).at(20, GetConfig(request_id=5))
     restarted = simavr.run(40, second, eeprom=eeprom)
     infos = restarted.messages(DeviceInfo)
     assert [i.request_id for i in infos] == [0, 4]
@@ -307,13 +313,13 @@ def test_a_restarted_host_reusing_request_ids_is_not_answered_from_the_old_sessi
     script = (
         new_script()
         .at(5, hello(1))
-        .at(10, ConfigureStream(request_id=2, rate_hz=200, averaging_samples=1, channel_mask=0x01))
-        .at(40, hello(1))
-        .at(50, ConfigureStream(request_id=2, rate_hz=0, averaging_samples=1, channel_mask=0x01))
+        .at(20, ConfigureStream(request_id=2, rate_hz=200, averaging_samples=1, channel_mask=0x01))
+        .at(60, hello(1))
+        .at(80, ConfigureStream(request_id=2, rate_hz=0, averaging_samples=1, channel_mask=0x01))
     )
-    run = simavr.run(120, script)
+    run = simavr.run(150, script)
     telemetry_end_us = [t.end_us for t in run.timed(Telemetry)]
-    assert len([t for t in telemetry_end_us if t < 40_000]) >= 5
-    assert telemetry_end_us and max(telemetry_end_us) < 52_000
+    assert len([t for t in telemetry_end_us if t < 60_000]) >= 5
+    assert telemetry_end_us and max(telemetry_end_us) < 82_000
     acks = [a for a in run.messages(Ack) if a.request_id == 2]
     assert len(acks) == 2

@@ -116,7 +116,7 @@ def test_realtime_board_runs_without_being_driven(
         (["--profile", "nope"], "profile nope not found"),
         (["--firmware", "/nonexistent.elf"], "does not exist"),
         (["--eeprom", "{tmp}/short.bin"], "not a 4096-byte EEPROM image; delete it or pass another file"),
-        (["--link", "{tmp}/no/such/dir/pdms0"], "cannot create link"),
+        (["--link", "{tmp}/no/such/dir/pdms0"], "; choose a path in an existing, writable folder"),
         (["--link", "{tmp}"], "exists and is not a symlink"),
     ],
 )

@@ -10,12 +10,14 @@ import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from pnav.errors import PnavError
 from pnav_hil.board import HarnessError, VirtualBoard
 from pnav_hil.client import PtyClient
+from pnav_hil.lockstep import LockStepClock
 
 pytestmark = pytest.mark.hil
 
@@ -134,17 +136,45 @@ def test_pin_changes_are_reported_with_simulated_time(board: VirtualBoard, clien
     assert states == {"motors": False, "lidar": False, "camera": False, "compute": False}
     ask(board, client, "port f0")
     assert all(board.relay_states().values())
+    history = list(board.relay_history("motors"))
+    # The program sets DDRA before PORTA at boot: the pin is driven low (on) for one instruction.
+    assert [on for _, on in history] == [True, False, True]
+    assert history[-1][0] == board.pin_events()[-1].t_us  # `port f0` switched it on
+    with pytest.raises(PnavError, match="motors"):
+        list(board.relay_history("warp_drive"))
+
+
+def test_rail_voltages_reach_the_divider_pins(board: VirtualBoard, client: PtyClient) -> None:
+    """GIVEN the donkey profile's dividers (motor_24v on A4, ratio 11; input_12v on A5, ratio 4)
+    WHEN the board starts, then the motor bus sags to 20 V
+    THEN A4 first reads the nominal 24 V / 11 and then 20 V / 11, within the divider's 0.3 mV rms noise,
+    and a rail without a voltage divider is refused naming the ones that have one."""
+
+    def a(channel: int) -> int:
+        board.advance_us(2_000.0, client)
+        return int(ask(board, client, "adc", 2_000.0).split()[1 + channel])
+
+    assert abs(a(4) - adc_code(24_000 / 11)) <= 1
+    assert abs(a(5) - adc_code(12_000 / 4)) <= 1
+    assert board.set_rail_voltage("motor_24v", 20.0) == 4
+    assert abs(a(4) - adc_code(20_000 / 11)) <= 1
+    with pytest.raises(PnavError, match="hub_5v"):
+        board.set_rail_voltage("warp_core", 1.0)
 
 
 def test_reset_causes_external_and_watchdog(board: VirtualBoard, client: PtyClient) -> None:
     """GIVEN the program saves MCUSR in .init3
     WHEN the harness resets the chip (DTR-like), and later the program hangs until the watchdog bites
     THEN it reports power-on first, then external reset (EXTRF), then watchdog reset (WDRF); pins go to
-    inputs at each reset and the harness saw every reset."""
+    inputs at each reset and are reported again when the rebooted program drives them, and the harness
+    saw every reset."""
     assert ask(board, client, "cause") == "cause 01\n"
+    reset_us = board.now_us
     board.reset()
     board.advance_us(BOOT_US, client)
     assert client.take() == b"selftest ready\n"
+    after = [(e.porta, e.ddra) for e in board.pin_events() if e.t_us >= reset_us]
+    assert after[0] == (0x00, 0x00) and after[-1] == (0xFF, 0xFF)  # inputs at reset, then driven again
     assert ask(board, client, "cause") == "cause 02\n"
     hang_start_us = board.now_us
     assert ask(board, client, "hang", 400_000.0) == "hanging\nselftest ready\n"
@@ -388,3 +418,54 @@ def test_realtime_mode_is_paced_to_the_wall_clock(
         vb.set_realtime(False)
         before_us = vb.stats().t_us
         assert vb.advance_us(1000.0) == pytest.approx(before_us + 1000.0, abs=0.1)
+
+
+def test_timer_mode_unmodelled_by_simavr_is_stopped_unless_its_interrupt_is_on(
+    harness_path: Path, selftest_elf: Path, tmp_path: Path
+) -> None:
+    """GIVEN simavr 1.6, which treats timer 1 in phase-correct 8-bit PWM (Arduino's init() default) as a
+    timer that overflows at every prescaler tick
+    WHEN the program sets that mode with the overflow interrupt off, and on another board with it on
+    THEN with the interrupt off the harness stops the timer (counted in stats); with it on the harness
+    leaves it running (the program sees its interrupts) and reports a warning naming timer 1."""
+    with (
+        VirtualBoard(selftest_elf, tmp_path / "p0", harness=harness_path) as quiet,
+        PtyClient(quiet.link_path) as c,
+    ):
+        quiet.advance_us(BOOT_US, c)
+        assert quiet.stats().timers_stopped == 0
+        assert ask(quiet, c, "pwm") == "pwm\n"
+        assert quiet.stats().timers_stopped == 1
+        assert ask(quiet, c, "t1") == "t1 0\n"
+        assert quiet.events("warning") == []
+    with (
+        VirtualBoard(selftest_elf, tmp_path / "p1", harness=harness_path) as loud,
+        PtyClient(loud.link_path) as c,
+    ):
+        loud.advance_us(BOOT_US, c)
+        assert ask(loud, c, "pwmirq") == "pwmirq\n"
+        assert int(ask(loud, c, "t1").split()[1]) > 0
+        assert loud.stats().timers_stopped == 0
+        warnings = loud.events("warning")
+        assert len(warnings) == 1 and warnings[0].fields["timer"] == "1"
+
+
+def test_lock_step_clock_moves_the_board_with_the_link(board: VirtualBoard) -> None:
+    """GIVEN a board that booted while no client was connected, and a client that opens the port later
+    (the open flushes what was waiting, as the host link's does), attached to a LockStepClock
+    WHEN the client writes `ping` and sleeps 5 ms on the clock, and later sleeps 0 s
+    THEN the clock's time is the board's, the sleep returns only once `pong` has arrived, and a zero
+    sleep still moves time (a host polling with zero sleeps cannot stall the simulation)."""
+    board.advance_us(BOOT_US)
+    with PtyClient(board.link_path) as port:
+        clock = LockStepClock(board)
+        clock.attach(SimpleNamespace(transport=port))
+        start_s = clock.now_s()
+        assert start_s == pytest.approx(BOOT_US / 1e6)
+        port.write(b"ping\n")
+        clock.sleep_s(0.005)
+        assert port.take() == b"pong\n"
+        assert clock.now_s() == pytest.approx(start_s + 0.005, abs=1e-9)
+        before_s = clock.now_s()
+        clock.sleep_s(0.0)
+        assert clock.now_s() > before_s

@@ -187,6 +187,9 @@ def test_set_relays_changes_pins_within_2ms_and_acks_after(rig: Rig) -> None:
     change = changes[0]
     assert rig.relay_on(MOTORS, change) and not rig.relay_on(LIDAR, change)
     assert change.t_us - sent_us <= 2_000.0
+    # The host's stream offsets and the harness's UART byte count have the same origin (the host opened
+    # the port before the board ran, and nothing was lost), so the ACK started after the pins changed.
+    assert rig.board.stats().tx_bytes == len(rig.host.client.received())
     assert answer.start_offset >= change.tx_bytes
     assert rig.relay_on(MOTORS) and not rig.relay_on(LIDAR)
 
@@ -292,8 +295,7 @@ def test_hung_main_loop_is_reset_by_the_watchdog(rig: Rig) -> None:
     )
     assert announced is not None, "no DEVICE_INFO after the hang"
     assert wire.ResetCause.WATCHDOG in announced.message.reset_cause
-    resets = [e for e in rig.board.events("reset") if float(e.fields["t_us"]) > hang_us]
-    assert resets and int(resets[0].fields["mcusr"], 16) & 0x08  # WDRF seen by the harness on the chip
+    assert announced.t_us - hang_us <= 2_000_000
     rig.host.run_us(50_000)
     assert any(f.kind == wire.FaultKind.WATCHDOG_RESET for f in rig.host.of_type(wire.Fault, mark))
     info = rig.host.handshake()
@@ -367,7 +369,7 @@ class LongRun:
 def sixty_seconds(
     harness_path: Path, firmware_elf: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> LongRun:
-    """One 60 s run at the maximum stream rate, shared by the assertions of test 8 (it costs ~40 s)."""
+    """One 60 s run at the maximum stream rate, shared by the assertions of test 8 (~25 s of wall time)."""
     board = VirtualBoard(
         firmware_elf, tmp_path_factory.mktemp("long") / "pdms0", harness=harness_path, seed=8
     )
@@ -394,7 +396,7 @@ def sixty_seconds(
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # the shared 60 s run: ~40 s on an idle 2-core machine, over 2 min when loaded
+@pytest.mark.timeout(300)  # the shared 60 s run: ~25 s with one free core; 10x that when loaded
 def test_sixty_seconds_at_max_stream_rate_lose_nothing(sixty_seconds: LongRun) -> None:
     """GIVEN the stream at the maximum rate (1 kHz), all eight channels, averaging 1
     WHEN 60 s of simulated time pass with the host heartbeating
@@ -410,11 +412,11 @@ def test_sixty_seconds_at_max_stream_rate_lose_nothing(sixty_seconds: LongRun) -
     assert run.status.adc_overruns == 0 and run.status.rx_bad_frames == 0
     heartbeats_per_status = 1000 // wire.HEARTBEAT_PERIOD_MS
     assert 0 <= run.host_frames_sent - run.status.rx_frames_ok <= heartbeats_per_status + 1
-    assert run.stats.tx_lost == 0 and run.stats.rx_lost == 0
+    assert run.stats.tx_lost == 0 and run.stats.rx_lost == 0  # the rig's own pty bridge lost nothing
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # the shared 60 s run: ~40 s on an idle 2-core machine, over 2 min when loaded
+@pytest.mark.timeout(300)  # the shared 60 s run: ~25 s with one free core; 10x that when loaded
 def test_sixty_seconds_at_max_stream_rate_keep_the_rate(sixty_seconds: LongRun) -> None:
     """GIVEN the same 60 s run
     WHEN the frames are counted

@@ -1,16 +1,20 @@
-/*
- * The harness's self-test firmware (NOT the product firmware): a tiny ATmega2560 program that
- * exercises what the harness provides, so the harness can be tested on its own.
- *
- * UART0 at 1 Mbaud (U2X, UBRR 1), line commands ending in '\n', one reply line each:
- *   ping            -> "pong"
- *   adc             -> "adc V0 .. V7 N"  (last 10-bit reading of A0..A7, free-running ADC ISR; N
- * conversions) port HH         -> sets PORTA (all outputs) to hex HH, replies "port HH" cause ->
- * "cause HH"       (MCUSR saved in .init3 before it is cleared) ee ADDR [VAL]   -> writes VAL
- * (decimal) at ADDR if given; replies "ee ADDR VAL" burst N         -> N bytes 0x55 followed by
- * "\nend" hang            -> stops kicking the watchdog (250 ms), so the chip resets sleep -> idles
- * in SLEEP (idle mode) until the next byte Anything else    -> "? LINE"
- */
+// The harness's self-test firmware (NOT the product firmware): a tiny ATmega2560 program that
+// exercises what the harness provides, so the harness can be tested on its own.
+//
+// UART0 at 1 Mbaud (U2X, UBRR 1), line commands ending in '\n', one reply line each:
+//   ping          -> "pong"
+//   adc           -> "adc V0 .. V7 N" (last 10-bit reading of A0..A7 from a free-running ADC ISR;
+//                    N conversions)
+//   port HH       -> sets PORTA (all outputs) to hex HH, replies "port HH"
+//   cause         -> "cause HH" (MCUSR saved in .init3 before it is cleared)
+//   ee ADDR [VAL] -> writes VAL (decimal) at ADDR if given; replies "ee ADDR VAL"
+//   burst N       -> N bytes 0x55 followed by "\nend"
+//   hang          -> stops kicking the watchdog (250 ms), so the chip resets
+//   sleep         -> idles in SLEEP (idle mode) until the next byte
+//   pwm           -> timer 1 in phase-correct 8-bit PWM at /64, as Arduino's init() sets it
+//   pwmirq        -> the same with its overflow interrupt enabled
+//   t1            -> "t1 N" (timer 1 overflow interrupts so far)
+//   anything else -> "? LINE"
 #include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -35,6 +39,11 @@ static volatile uint8_t rx_head, rx_tail;
 static volatile uint16_t adc_values[8];
 static volatile uint8_t adc_channel;
 static volatile uint32_t adc_count;
+static volatile uint32_t t1_overflows;
+
+ISR(TIMER1_OVF_vect) {
+  t1_overflows++;
+}
 
 ISR(USART0_RX_vect) {
   uint8_t byte = UDR0;
@@ -113,6 +122,18 @@ static void reply(char* line) {
     put_text("hanging\n");
     for (;;)
       ;
+  } else if (!strcmp(line, "pwm") || !strcmp(line, "pwmirq")) {
+    TCCR1A = _BV(WGM10);
+    TCCR1B = _BV(CS11) | _BV(CS10);
+    if (line[3]) TIMSK1 = _BV(TOIE1);
+    put_text(line);
+    put('\n');
+  } else if (!strcmp(line, "t1")) {
+    cli();
+    uint32_t count = t1_overflows;
+    sei();
+    snprintf(out, sizeof out, "t1 %lu\n", (unsigned long)count);
+    put_text(out);
   } else if (!strcmp(line, "sleep")) {
     put_text("sleeping\n");
     while (rx_head == rx_tail) {

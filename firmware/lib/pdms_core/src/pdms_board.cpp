@@ -591,8 +591,10 @@ void Board::forget_answers() {
 }
 
 void Board::send_pending() {
-  // Info sequences go out as the queue empties, never dropped: a frame waits for room.
-  while (pending_ != Pending::kNone && link_.tx_free_bytes() >= kMaxFrameBytes) {
+  // Info sequences go out as the queue empties, never dropped: a frame waits for room. One frame
+  // per iteration: sending all 18 of a handshake in one went on as fast as the UART drained and
+  // stalled the loop (sampling, trip checks) for 3 ms (measured in simavr).
+  if (pending_ != Pending::kNone && link_.tx_free_bytes() >= kMaxFrameBytes) {
     uint8_t index = pending_index_;
     uint16_t rid = pending_request_id_;
     if (pending_ == Pending::kHello) {

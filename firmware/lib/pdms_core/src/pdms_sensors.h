@@ -50,6 +50,13 @@ class ChannelConverter {
     return round_q12(delta * scale_q8_);
   }
   int32_t from_count(uint16_t raw_count) const {
+    if (raw_count <= kAdcMaxCount && scale_q8_ <= 32767) {
+      // The telemetry path: a 10-bit count x 16 minus the zero fits 16 bits, so the whole
+      // subtraction stays 16-bit (same result as from_q4, without its 32-bit range checks).
+      int16_t delta = static_cast<int16_t>(static_cast<int16_t>(raw_count << 4) -
+                                           static_cast<int16_t>(zero_q4_));
+      return round_q12(static_cast<int32_t>(delta) * static_cast<int16_t>(scale_q8_));
+    }
     return from_q4(static_cast<int32_t>(raw_count) << 4);
   }
   int32_t zero_q4() const { return zero_q4_; }
