@@ -105,6 +105,28 @@ def test_realtime_board_runs_without_being_driven(
             process.wait()
 
 
+@pytest.mark.timeout(60)
+def test_sigterm_stops_a_lock_step_board_cleanly(
+    harness_path: Path, selftest_elf: Path, tmp_path: Path
+) -> None:
+    """GIVEN `pnav board` in lock-step, waiting for commands on stdin
+    WHEN it gets SIGTERM
+    THEN it exits 0 and the link is gone (the harness was stopped, not orphaned)."""
+    link = tmp_path / "ls0"
+    process = pnav_board(["--firmware", str(selftest_elf), "--link", str(link)], harness_path)
+    try:
+        assert process.stdout is not None
+        assert json.loads(process.stdout.readline())["link"] == str(link)
+        assert link.is_symlink()
+        process.terminate()
+        assert process.wait(timeout=20) == 0
+        assert not link.exists()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

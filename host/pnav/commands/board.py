@@ -7,7 +7,7 @@ import json
 import math
 import signal
 import sys
-import threading
+import time
 from typing import Any
 
 from pnav.errors import PnavError
@@ -79,6 +79,16 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(handler=run)
 
 
+class _TerminatedError(Exception):
+    """SIGTERM: leave through the context manager, which stops the harness and removes the link."""
+
+
+def _stop(signum: int, frame: Any) -> None:
+    # Raising is safe in a signal handler; setting a threading.Event is not (it takes a lock the
+    # interrupted main thread may hold inside Event.wait, and deadlocks).
+    raise _TerminatedError
+
+
 def _print_event(event: Any) -> None:
     print(f"ev {event.name} " + " ".join(f"{k}={v}" for k, v in event.fields.items()), flush=True)
 
@@ -107,8 +117,7 @@ def run(args: argparse.Namespace) -> int:
         profile=args.profile,
         on_event=None if args.realtime else _print_event,
     )
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    previous = signal.signal(signal.SIGTERM, _stop)
     try:
         with board:
             for name, amps in args.rail:
@@ -117,9 +126,9 @@ def run(args: argparse.Namespace) -> int:
                 board.set_rail_voltage(name, volts)
             print(json.dumps(describe(board)), flush=True)
             if args.realtime:
-                while not stop.wait(0.2) and board.running:
-                    pass
-                return 0 if stop.is_set() else 1
+                while board.running:
+                    time.sleep(0.2)
+                return 1  # the harness died on its own
             for line in sys.stdin:
                 command = line.strip()
                 if not command or command.startswith("#"):
@@ -132,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
                     print(f"err {error.problem}", flush=True)
                     continue
                 print("ok " + " ".join(f"{k}={v}" for k, v in fields.items()), flush=True)
+    except _TerminatedError:
+        return 0
     finally:
         signal.signal(signal.SIGTERM, previous)
     return 0
