@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from binascii import crc_hqx
+
 from pdms_model import CPP_TYPES, FRAME_OVERHEAD_BYTES, INT_TYPES, Enum, Field, Message, Model, camel_to_k
 
 
@@ -90,6 +92,23 @@ def _read(f: Field) -> str:
     if INT_TYPES[f.wire][3]:
         return f"static_cast<{CPP_TYPES[f.wire]}>({expr})"
     return expr
+
+
+def crc16_ccitt_false_table() -> list[int]:
+    """The 256 entries of the MSB-first CRC-16 table for polynomial 0x1021."""
+    table = []
+    for index in range(256):
+        crc = index << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return table
+
+
+def _crc_table() -> str:
+    entries = [f"0x{v:04X}u" for v in crc16_ccitt_false_table()]
+    rows = [", ".join(entries[i : i + 8]) for i in range(0, 256, 8)]
+    return ",\n".join("      " + row for row in rows)
 
 
 def _render_enum(enum: Enum) -> list[str]:
@@ -185,7 +204,7 @@ def _render_functions(m: Message) -> list[str]:
     lines.append("  if (out == nullptr || invalid_field(msg) != kNoField) return 0;")
     lines.append("  if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;")
     lines.append(
-        f"  detail::FrameWriter w(out, detail::kCrcExtra{name}, "
+        f"  detail::FrameWriter w(out, detail::kCrcAfterHeader{name}, "
         f"static_cast<uint8_t>(MsgId::{camel_to_k(m.name)}), seq);"
     )
     for f in m.fixed_fields:
@@ -197,8 +216,13 @@ def _render_functions(m: Message) -> list[str]:
             lines.append(f"  {_write(f, f'msg.{f.name}')}")
     if m.masked_fields:
         mask = m.masked_fields[0].mask
-        lines.append(f"  for (uint8_t i = 0; i < {m.masked_count}; ++i) {{")
-        lines.append(f"    if ((msg.{mask} & (1u << i)) == 0) continue;")
+        # a shifted copy of the mask: a variable shift (1u << i) is a loop on the AVR
+        lines.append(f"  uint8_t present = msg.{mask};")
+        lines.append(
+            f"  for (uint8_t i = 0; i < {m.masked_count}; "
+            "++i, present = static_cast<uint8_t>(present >> 1)) {"
+        )
+        lines.append("    if ((present & 1u) == 0) continue;")
         for f in m.masked_fields:
             lines.append(f"    {_write(f, f'msg.{f.name}[i]')}")
         lines.append("  }")
@@ -299,12 +323,19 @@ struct DecoderCounters {
 
 namespace detail {
 
-// CRC-16/CCITT-FALSE (poly 0x1021, no reflection, no final xor), one byte at a time without a table.
+// CRC-16/CCITT-FALSE (poly 0x1021, no reflection, no final xor), one table lookup per byte. On the AVR
+// the table lives in flash (PROGMEM): a lookup costs a few cycles where shift-and-xor cost dozens, and
+// the 512 bytes stay out of the 8 KiB of RAM. A function-local static keeps one copy for all sources.
+inline uint16_t crc16_table_entry(uint8_t index) {
+  static const uint16_t kTable[256] PDMS_CRC_TABLE_STORAGE = {
+@CRC_TABLE@
+  };
+  return PDMS_CRC_TABLE_READ(&kTable[index]);
+}
+
 inline uint16_t crc16_update(uint16_t crc, uint8_t byte) {
-  uint8_t x = static_cast<uint8_t>((crc >> 8) ^ byte);
-  x = static_cast<uint8_t>(x ^ (x >> 4));
-  return static_cast<uint16_t>(static_cast<uint16_t>(crc << 8) ^ static_cast<uint16_t>(x << 12) ^
-                               static_cast<uint16_t>(x << 5) ^ x);
+  return static_cast<uint16_t>(static_cast<uint16_t>(crc << 8) ^
+                               crc16_table_entry(static_cast<uint8_t>((crc >> 8) ^ byte)));
 }
 
 inline uint8_t popcount8(uint8_t v) {
@@ -327,14 +358,25 @@ inline bool valid_text(const char* s, size_t n) {
   return s[i] == 0;
 }
 
-// Encodes COBS on the fly while computing the CRC; frames are shorter than 254 bytes, so the only code
-// bytes are the leading one and those that replace zeros.
+// The CRC state after CRC_EXTRA, version and msg_id; a type of its own so that it cannot be mistaken
+// for a CRC_EXTRA byte.
+struct HeaderCrc {
+  uint16_t value;
+};
+
+// Encodes COBS in place on the fly while computing the CRC, in one pass; frames are shorter than 254
+// bytes, so the only code bytes are the leading one and those that replace zeros, and 8-bit positions
+// suffice (cheaper than size_t on the AVR).
 class FrameWriter {
  public:
   FrameWriter(uint8_t* out, uint8_t crc_extra, uint8_t msg_id, uint8_t seq)
-      : out_(out), pos_(1), code_pos_(0), code_(1), crc_(crc16_update(0xFFFFu, crc_extra)) {
-    u8(kProtocolVersion);
-    u8(msg_id);
+      : FrameWriter(out, header_crc(crc_extra, msg_id), msg_id, seq) {}
+  // The generated encoders start from the per-message constant kCrcAfterHeader<Message>, so only seq
+  // and the payload are summed at run time.
+  FrameWriter(uint8_t* out, HeaderCrc after_header, uint8_t msg_id, uint8_t seq)
+      : out_(out), pos_(1), code_pos_(0), code_(1), crc_(after_header.value) {
+    raw(kProtocolVersion);
+    raw(msg_id);
     u8(seq);
   }
   void u8(uint8_t b) {
@@ -364,6 +406,10 @@ class FrameWriter {
   }
 
  private:
+  static HeaderCrc header_crc(uint8_t crc_extra, uint8_t msg_id) {
+    const uint16_t crc = crc16_update(crc16_update(0xFFFFu, crc_extra), kProtocolVersion);
+    return HeaderCrc{crc16_update(crc, msg_id)};
+  }
   void raw(uint8_t b) {
     if (b == 0) {
       out_[code_pos_] = code_;
@@ -375,8 +421,8 @@ class FrameWriter {
     }
   }
   uint8_t* out_;
-  size_t pos_;
-  size_t code_pos_;
+  uint8_t pos_;
+  uint8_t code_pos_;
   uint8_t code_;
   uint16_t crc_;
 };
@@ -574,6 +620,15 @@ def render(model: Model) -> str:
     add("#include <stdint.h>")
     add("#include <string.h>")
     add("")
+    add("#if defined(__AVR__)")
+    add("#include <avr/pgmspace.h>")
+    add("#define PDMS_CRC_TABLE_STORAGE PROGMEM")
+    add("#define PDMS_CRC_TABLE_READ(address) pgm_read_word(address)")
+    add("#else")
+    add("#define PDMS_CRC_TABLE_STORAGE")
+    add("#define PDMS_CRC_TABLE_READ(address) (*(address))")
+    add("#endif")
+    add("")
     add("namespace pdms {")
     add("")
     add(f"constexpr uint8_t kProtocolVersion = {model.version};")
@@ -618,10 +673,15 @@ def render(model: Model) -> str:
         out.extend(_render_enum(enum))
     for m in model.messages:
         out.extend(_render_struct(m))
-    out.extend(HEADER_DETAIL.splitlines())
+    out.extend(HEADER_DETAIL.replace("@CRC_TABLE@", _crc_table()).splitlines())
     add("")
     for m in model.messages:
         add(f"constexpr uint8_t kCrcExtra{m.camel} = 0x{m.crc_extra:02X};")
+    add("")
+    add("// CRC state after CRC_EXTRA, version and msg_id: where the generated encoders start.")
+    for m in model.messages:
+        after = crc_hqx(bytes((m.crc_extra, model.version, m.id)), 0xFFFF)
+        add(f"constexpr HeaderCrc kCrcAfterHeader{m.camel} = {{0x{after:04X}u}};")
     add("")
     add("inline bool message_info(uint8_t msg_id, uint8_t* crc_extra, Direction* direction) {")
     add("  switch (msg_id) {")

@@ -56,6 +56,7 @@
 #define ADDR_UBRR0L 0xC4
 #define ADDR_UBRR0H 0xC5
 #define MCUSR_EXTRF 0x02
+#define FLASH_WORDS (256 * 1024 / 2)
 
 enum source_kind { SOURCE_CONST, SOURCE_SINE, SOURCE_SAMPLES };
 
@@ -155,6 +156,11 @@ struct harness {
   double run_wall_s;
   double run_cpu_s; /* CPU time of this process spent running, independent of the machine's load */
   avr_cycle_count_t service_cycles;
+
+  /* cycle profiler: per flash word, instructions started there and the cycles they took (with the
+   * interrupt entries and sleep that followed them); NULL while off */
+  uint32_t* profile_count;
+  uint32_t* profile_cycles;
 
   /* control channel */
   FILE* ctl_out;
@@ -662,8 +668,14 @@ static void step_until(harness_t* h, avr_cycle_count_t target) {
   while (avr->cycle < target) {
     int state = cpu_Crashed;
     if (!h->crashed) { /* avr_run() without its extra call */
+      avr_flashaddr_t pc = avr->pc;
+      avr_cycle_count_t before = avr->cycle;
       avr->run(avr);
       state = avr->state;
+      if (h->profile_count && pc / 2 < FLASH_WORDS) {
+        h->profile_count[pc / 2]++;
+        h->profile_cycles[pc / 2] += (uint32_t)(avr->cycle - before);
+      }
     }
     if (h->reset_pending) {
       after_reset(h);
@@ -747,6 +759,55 @@ static void command_hang(harness_t* h) {
   h->avr->flash[h->hang_pc + 1] = 0xCF;
   h->hang_active = 1;
   emit(h, "ok t_us=%.4f pc=0x%05x", sim_us(h), h->hang_pc);
+}
+
+/* profile on | off | dump FILE: a cycle profile of the firmware by program address, for figures
+ * such as the share of CPU spent in one function (summed by symbol on the host side). */
+static void command_profile(harness_t* h, char** argv, int argc) {
+  if (argc == 2 && !strcmp(argv[1], "on")) {
+    if (!h->profile_count) {
+      h->profile_count = calloc(FLASH_WORDS, sizeof *h->profile_count);
+      h->profile_cycles = calloc(FLASH_WORDS, sizeof *h->profile_cycles);
+      if (!h->profile_count || !h->profile_cycles) {
+        free(h->profile_count);
+        free(h->profile_cycles);
+        h->profile_count = h->profile_cycles = NULL;
+        emit(h, "err out of memory for the profile");
+        return;
+      }
+    } else { /* on again: a fresh profile from now */
+      memset(h->profile_count, 0, FLASH_WORDS * sizeof *h->profile_count);
+      memset(h->profile_cycles, 0, FLASH_WORDS * sizeof *h->profile_cycles);
+    }
+    emit(h, "ok t_us=%.4f profile=1", sim_us(h));
+  } else if (argc == 2 && !strcmp(argv[1], "off")) {
+    free(h->profile_count);
+    free(h->profile_cycles);
+    h->profile_count = h->profile_cycles = NULL;
+    emit(h, "ok profile=0");
+  } else if (argc == 3 && !strcmp(argv[1], "dump")) {
+    if (!h->profile_count) {
+      emit(h, "err the profiler is off; send `profile on` first");
+      return;
+    }
+    FILE* file = fopen(argv[2], "w");
+    if (!file) {
+      emit(h, "err cannot write %s: %s", argv[2], strerror(errno));
+      return;
+    }
+    unsigned long long addresses = 0, cycles = 0;
+    for (uint32_t word = 0; word < FLASH_WORDS; word++) {
+      if (!h->profile_count[word]) continue;
+      fprintf(file, "%x %u %u\n", (unsigned)(word * 2), h->profile_count[word],
+              h->profile_cycles[word]);
+      addresses++;
+      cycles += h->profile_cycles[word];
+    }
+    fclose(file);
+    emit(h, "ok path=%s addresses=%llu cycles=%llu", argv[2], addresses, cycles);
+  } else {
+    emit(h, "err usage: profile on|off|dump FILE");
+  }
 }
 
 static void reply_stats(harness_t* h) {
@@ -939,14 +1000,17 @@ static void execute(harness_t* h, char* line) {
       emit(h, "ok path=%s", h->eeprom_path);
   } else if (!strcmp(cmd, "hang")) {
     command_hang(h);
+  } else if (!strcmp(cmd, "profile")) {
+    command_profile(h, argv, argc);
   } else if (!strcmp(cmd, "quit")) {
     h->quit = 1;
     emit(h, "ok");
   } else {
-    emit(h,
-         "err unknown command `%s`; commands: advance adc pins stats reset hang unplug plug fault "
-         "realtime eeprom quit",
-         cmd);
+    emit(
+        h,
+        "err unknown command `%s`; commands: advance adc pins stats reset hang profile unplug plug "
+        "fault realtime eeprom quit",
+        cmd);
   }
 }
 

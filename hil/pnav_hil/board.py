@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from pnav.board_profile import ChannelSpec, board_profile
 from pnav.errors import PnavError
 from pnav.profile import Profile, load_profile
 from pnav_hil.paths import find_harness
@@ -134,6 +135,16 @@ class HarnessStats:
         )
 
 
+def _sensor_model(spec: ChannelSpec) -> SensorModel:
+    """The rig's model of one validated channel's front end (sim's models, the profile's parts)."""
+    parts = {
+        "r_shunt_ohm": spec.r_shunt_ohm,
+        "r_load_ohm": spec.r_load_ohm,
+        "divider_ratio": spec.divider_ratio,
+    }
+    return sensor_from_channel({"sensor": spec.sensor, **{k: v for k, v in parts.items() if v is not None}})
+
+
 def _fields(words: Sequence[str]) -> dict[str, str]:
     return dict(word.split("=", 1) for word in words if "=" in word)
 
@@ -191,24 +202,26 @@ class VirtualBoard:
         self.now_us = 0.0
         self.pty_tx_bytes = 0  # written to the pty since the last plug
         self.plugged = True
-        self.relays = [
-            Relay(r.get_int("index", minimum=0, maximum=7), r.get_str("name"), r.get_bool("active_low", True))
-            for r in self.profile.tables("relays")
-        ]
+        # The rig reads the profile exactly as the host agent does: one validated BoardProfile.
+        self.board_profile = board_profile(self.profile)
+        self.relays = [Relay(r.index, r.name, r.active_low) for r in self.board_profile.relays]
         rng = np.random.default_rng(seed)
         self._channels: dict[int, _Channel] = {}
-        for table in self.profile.tables("channels"):
-            index = table.get_int("index", minimum=0, maximum=ADC_CHANNELS - 1)
-            model = sensor_from_channel(table.data)
-            if sensor_errors:
-                model = model.with_errors(rng)
-            if sensor_models and index in sensor_models:
-                model = sensor_models[index]
-            quantity = "voltage" if model.kind == "divider" else "current"
-            self._channels[index] = _Channel(index, table.get_str("rail"), model, quantity)
-        nominal_v = {
-            r.get_str("name"): r.get_float("nominal_voltage_v", 0.0) for r in self.profile.tables("rails")
-        }
+        for spec in self.board_profile.channels:
+            override = (sensor_models or {}).get(spec.index)
+            if spec.sensor == "raw":
+                if override is None:
+                    continue  # no front end to model: set the pin with set_adc_mv
+                model = override
+            else:
+                model = _sensor_model(spec)
+                if sensor_errors:
+                    model = model.with_errors(rng)
+                if override is not None:
+                    model = override
+            quantity = "voltage" if spec.measures_voltage else "current"
+            self._channels[spec.index] = _Channel(spec.index, spec.rail, model, quantity)
+        nominal_v = {rail.name: rail.nominal_voltage_v or 0.0 for rail in self.board_profile.rails}
         for channel in self._channels.values():
             if channel.quantity == "voltage":
                 channel.value = nominal_v.get(channel.rail, 0.0)

@@ -30,6 +30,10 @@ class ChannelSpec:
     gain_ppm: int
     overcurrent_threshold_ma: int = 0
     overcurrent_duration_ms: int = 100
+    # The front end's parts (validated, defaults applied): what a sensor model of the rig is built from.
+    r_shunt_ohm: float | None = None
+    r_load_ohm: float | None = None
+    divider_ratio: float | None = None
 
     @property
     def measures_current(self) -> bool:
@@ -172,12 +176,16 @@ def _channel(section: Section) -> ChannelSpec:
     section.reject_unknown([*common, *extra, *limits])
     index = section.get_int("index", minimum=0, maximum=MAX_CHANNELS - 1)
     gain = 1.0
+    r_shunt_ohm: float | None = None
+    r_load_ohm: float | None = None
+    divider_ratio: float | None = None
     if sensor == "ina169":
         r_shunt_ohm = section.get_float("r_shunt_ohm", 0.1, minimum=0.001, maximum=10.0, unit="Ohm")
         r_load_ohm = section.get_float("r_load_ohm", 10000.0, minimum=100.0, maximum=1e6, unit="Ohm")
         gain = r_shunt_ohm * r_load_ohm / 1000.0 / INA169_NOMINAL_V_PER_A
     elif sensor == "divider":
-        gain = section.get_float("divider_ratio", minimum=1.0, maximum=100.0)
+        divider_ratio = section.get_float("divider_ratio", minimum=1.0, maximum=100.0)
+        gain = divider_ratio
     return ChannelSpec(
         index=index,
         rail=_name(section, "rail"),
@@ -189,6 +197,9 @@ def _channel(section: Section) -> ChannelSpec:
         overcurrent_duration_ms=section.get_int("overcurrent_duration_ms", 100, minimum=1, maximum=60000)
         if limits
         else 100,
+        r_shunt_ohm=r_shunt_ohm,
+        r_load_ohm=r_load_ohm,
+        divider_ratio=divider_ratio,
     )
 
 

@@ -215,3 +215,51 @@ TEST(Codec, ReencodeGivesBackAReceivedFrame) {
 }
 
 }  // namespace
+
+namespace {
+
+// The textbook bit-at-a-time CRC-16/CCITT-FALSE: an independent reference for the table-driven one.
+uint16_t crc16_bitwise(uint16_t crc, uint8_t byte) {
+  crc = static_cast<uint16_t>(crc ^ (byte << 8));
+  for (int bit = 0; bit < 8; ++bit) {
+    crc = (crc & 0x8000u) != 0 ? static_cast<uint16_t>((crc << 1) ^ 0x1021u)
+                               : static_cast<uint16_t>(crc << 1);
+  }
+  return crc;
+}
+
+}  // namespace
+
+TEST(Codec, TableCrcMatchesTheBitwiseDefinitionAndTheCatalogueCheckValue) {
+  // GIVEN every byte value after a spread of CRC states
+  // WHEN updated by the table-driven CRC and by the bitwise definition THEN both agree
+  for (uint32_t state = 0; state <= 0xFFFFu; state += 0x0101u) {
+    for (uint16_t byte = 0; byte < 256; ++byte) {
+      ASSERT_EQ(
+          pdms::detail::crc16_update(static_cast<uint16_t>(state), static_cast<uint8_t>(byte)),
+          crc16_bitwise(static_cast<uint16_t>(state), static_cast<uint8_t>(byte)))
+          << "state " << state << " byte " << byte;
+    }
+  }
+  // AND "123456789" gives the catalogue check value of CRC-16/CCITT-FALSE
+  uint16_t crc = 0xFFFFu;
+  for (const char* p = "123456789"; *p != 0; ++p)
+    crc = pdms::detail::crc16_update(crc, static_cast<uint8_t>(*p));
+  EXPECT_EQ(crc, 0x29B1u);
+}
+
+TEST(Codec, PrecomputedHeaderCrcIsTheCrcOfCrcExtraVersionAndId) {
+  // GIVEN the generator's per-message start state WHEN recomputed from CRC_EXTRA, version and id
+  // THEN they agree (HELLO, TELEMETRY and NAK: a host message, the hot path and a stable answer)
+  const auto after_header = [](uint8_t crc_extra, pdms::MsgId id) {
+    uint16_t crc = crc16_bitwise(0xFFFFu, crc_extra);
+    crc = crc16_bitwise(crc, pdms::kProtocolVersion);
+    return crc16_bitwise(crc, static_cast<uint8_t>(id));
+  };
+  EXPECT_EQ(pdms::detail::kCrcAfterHeaderHello.value,
+            after_header(pdms::detail::kCrcExtraHello, pdms::MsgId::kHello));
+  EXPECT_EQ(pdms::detail::kCrcAfterHeaderTelemetry.value,
+            after_header(pdms::detail::kCrcExtraTelemetry, pdms::MsgId::kTelemetry));
+  EXPECT_EQ(pdms::detail::kCrcAfterHeaderNak.value,
+            after_header(pdms::detail::kCrcExtraNak, pdms::MsgId::kNak));
+}

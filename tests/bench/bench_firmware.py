@@ -1,8 +1,9 @@
-"""PDMS firmware figures, measured cycle-accurately in simulated time on simavr's ATmega2560 (16 MHz)
-running the real build/firmware/pdms.elf: ADC conversions per second, telemetry frames and bytes per
-second at 1 Mbaud and 500 kbaud, CPU load above the idle loop, worst loop time, step latency, and the
-simulator's own speed. simavr 1.6 times a UART byte as 11 bits (real hardware: 10), so its serial-bound
-figures are about 10 % below the hardware's.
+"""PDMS firmware figures, measured cycle-accurately in simulated time on the HIL rig's harness (simavr's
+ATmega2560 at 16 MHz, lock-step, tests/firmware/board_run.py) running the real build/firmware/pdms.elf:
+ADC conversions per second, telemetry frames and bytes per second at 1 Mbaud and 500 kbaud, CPU load above
+the idle loop (Board::poll() executions counted by the harness's cycle profiler), where the cycles go,
+worst loop time, step latency, and the harness's own speed. The harness times a UART byte as the real 10
+bits (simavr alone: 11), so serial-bound figures are the hardware's.
 """
 
 from __future__ import annotations
@@ -19,24 +20,17 @@ from typing import Any
 REPO_ROOT = Path(__file__).resolve().parents[2]
 F_CPU_HZ = 16_000_000
 FULL_RESOLUTION_CEILING = 9615  # conversions/s at prescaler 128 (13 ADC clocks of 8 us)
+POLL = "pdms::Board::poll()"  # one main-loop iteration: its entries against the idle rate give the CPU load
 
 
 def _runner() -> ModuleType:
-    path = REPO_ROOT / "tests" / "firmware" / "simavr_runner.py"
-    spec = importlib.util.spec_from_file_location("pdms_simavr_runner", path)
+    path = REPO_ROOT / "tests" / "firmware" / "board_run.py"
+    spec = importlib.util.spec_from_file_location("pdms_board_run", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
-
-
-def _poll_address(elf: Path) -> int:
-    symbols = subprocess.run(["avr-nm", "-C", str(elf)], capture_output=True, text=True, check=True).stdout
-    for line in symbols.splitlines():
-        if "Board::poll()" in line:
-            return int(line.split()[0], 16)
-    raise RuntimeError(f"no Board::poll symbol in {elf}")
 
 
 def _build_500k(out: Path) -> Path:
@@ -64,9 +58,8 @@ def run() -> list[dict[str, Any]]:
 
     results: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        simavr = sim.compile_runner(Path(tmp))
         elf = sim.FIRMWARE_ELF
-        poll = _poll_address(elf)
+        poll = sim.symbol_address(elf, POLL)
 
         def stream(rate_hz: int, averaging: int, mask: int, run_ms: int) -> Any:
             script = sim.HostScript()
@@ -85,17 +78,19 @@ def run() -> list[dict[str, Any]]:
             return script
 
         def telemetry_rate(run: Any, after_us: int = 200_000) -> tuple[float, float]:
-            frames = [t for t in run.timed(Telemetry) if t.end_us > after_us]
-            seconds = (frames[-1].end_us - frames[0].end_us) / 1e6
+            # the mid-points of the 1 ms windows in which the frames arrived
+            frames = [t for t in run.timed(Telemetry) if t.after_us >= after_us]
+            seconds = (frames[-1].by_us + frames[-1].after_us - frames[0].by_us - frames[0].after_us) / 2e6
             return (len(frames) - 1) / seconds, seconds
 
         # Idle: no stream; the loop only samples. Its iteration rate is the baseline for CPU load.
         wall_start = time.monotonic()
-        idle = simavr.run(2000, None, watch_address=poll)
+        idle = sim.run_board(2000, None)
         wall_s = time.monotonic() - wall_start
         idle_s = idle.cycles / F_CPU_HZ
         conversions_per_s = idle.adc_conversions / idle_s
-        idle_cycles_per_poll = idle.cycles / max(idle.watch_hits, 1)
+        idle_polls = sim.run_board(1000, None, profile_from_ms=0)
+        idle_cycles_per_poll = idle_polls.cycles / max(idle_polls.profile.get(poll, (0, 0))[0], 1)
         results += [
             {
                 "name": "ADC conversions, all channels",
@@ -111,10 +106,16 @@ def run() -> list[dict[str, Any]]:
                 "target": ">= 1000",
             },
             {
-                "name": "simavr speed",
+                "name": "harness speed, lock-step run end to end (1 ms steps)",
                 "value": idle.cycles / wall_s / 1e6,
                 "unit": "sim MHz",
-                "note": f"{idle_s / wall_s:.1f}x real time",
+                "note": f"{idle_s / wall_s:.1f}x real time, wall clock",
+            },
+            {
+                "name": "harness speed, simulation loop per CPU second",
+                "value": idle.cycles / idle.stats.run_cpu_s / 1e6,
+                "unit": "sim MHz",
+                "note": f"{idle_s / idle.stats.run_cpu_s:.1f}x real time",
             },
         ]
 
@@ -130,12 +131,11 @@ def run() -> list[dict[str, Any]]:
             ("500 kbaud, 4 ch, 1000 Hz, avg 1", elf_500k, 1000, 1, 0x0F),
         ]
         for label, image, rate, averaging, mask in cases:
-            run = simavr.run(
-                2100, stream(rate, averaging, mask, 2100), elf=image, watch_address=_poll_address(image)
-            )
+            run = sim.run_board(2100, stream(rate, averaging, mask, 2100), elf=image, profile_from_ms=0)
             frames_per_s, _ = telemetry_rate(run)
             frame_bytes = 13 + 6 * bin(mask).count("1") + 7
-            load = 1 - run.watch_hits * idle_cycles_per_poll / run.cycles
+            polls = run.profile.get(sim.symbol_address(image, POLL), (0, 0))[0]
+            load = 1 - polls * idle_cycles_per_poll / run.cycles
             status = run.messages(Status)[-1]
             results += [
                 {
@@ -157,15 +157,15 @@ def run() -> list[dict[str, Any]]:
         # Where the cycles go at the heaviest load (8 channels at 1 kHz, 1 Mbaud): cycles spent per program
         # address over one second of streaming, summed by function.
         profile_from_ms, profile_ms = 200, 1200
-        profiled = simavr.run(
+        profiled = sim.run_board(
             profile_ms, stream(1000, 1, 0xFF, profile_ms), elf=elf, profile_from_ms=profile_from_ms
         )
-        by_function = sim.cycles_by_function(elf, profiled.profile_cycles)
+        by_function = sim.cycles_by_function(elf, profiled.profile)
         profiled_cycles = sum(by_function.values())
         profiled_s = profiled_cycles / F_CPU_HZ
         after_us = profile_from_ms * 1000
-        frames = sum(1 for t in profiled.timed(Telemetry) if t.end_us > after_us)
-        uart_bytes = sum(1 for t in profiled.uart_byte_us if t > after_us)
+        frames = sum(1 for t in profiled.timed(Telemetry) if t.after_us >= after_us)
+        uart_bytes = profiled.profile_uart_bytes
         conversions = profiled.adc_conversions * profiled_s / (profiled.cycles / F_CPU_HZ)  # a steady rate
         shares = [
             (
@@ -201,18 +201,24 @@ def run() -> list[dict[str, Any]]:
                 }
             )
 
-        # Step latency: 0 -> 2 A on the INA169 (2000 mV) at 600 ms, streaming 1 kHz.
-        step_ms = 600
+        # Step latency: 0 -> 2 A on the INA169 (2000 mV) at 600 ms, streaming 1 kHz; 20 us steps after it.
+        step_ms, resolution_us = 600, 20.0
         script = stream(1000, 1, 0xFF, 1000)
-        run = simavr.run(1000, script, adc_mv={0: 0}, adc_steps=[(step_ms, 0, 2000)])
-        seen = [t for t in run.timed(Telemetry) if t.frame.message.mean_milli[0] >= 1900]
-        latency_us = seen[0].end_us - step_ms * 1000 if seen else float("nan")
+        run = sim.run_board(
+            1000,
+            script,
+            adc_mv={0: 0},
+            adc_steps=[(step_ms, 0, 2000)],
+            fine=(step_ms, step_ms + 10, resolution_us),
+        )
+        seen = [t for t in run.timed(Telemetry) if t.message.mean_milli[0] >= 1900]
+        latency_us = seen[0].by_us - step_ms * 1000 if seen else float("nan")
         results.append(
             {
                 "name": "step to first telemetry showing it (1 kHz)",
                 "value": latency_us,
                 "unit": "us",
-                "note": "rail current step -> end of the frame on the wire",
+                "note": f"rail current step -> end of the frame on the wire (within {resolution_us:.0f} us)",
             }
         )
     return results

@@ -1,4 +1,5 @@
-"""Fixtures for the firmware checks: the built .elf, and the simavr runner (simavr_runner.py)."""
+"""Fixtures for the firmware checks: the built .elf, and scripted runs of it on the HIL harness
+(board_run.py, through pnav_hil.VirtualBoard)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import pytest
 
 
 def _load_runner() -> ModuleType:
-    path = Path(__file__).resolve().parent / "simavr_runner.py"
-    spec = importlib.util.spec_from_file_location("pdms_simavr_runner", path)
+    path = Path(__file__).resolve().parent / "board_run.py"
+    spec = importlib.util.spec_from_file_location("pdms_board_run", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
@@ -32,13 +33,9 @@ def firmware_elf() -> Path:
 
 
 @pytest.fixture(scope="session")
-def simavr(tmp_path_factory: pytest.TempPathFactory, firmware_elf: Path) -> object:
-    return runner.compile_runner(tmp_path_factory.mktemp("simavr"))
-
-
-@pytest.fixture
-def symbol_address() -> object:
-    return runner.symbol_address
+def run_board(firmware_elf: Path) -> object:
+    """board_run.run_board: a scripted lock-step run of the firmware on the HIL harness."""
+    return runner.run_board
 
 
 @pytest.fixture

@@ -1,8 +1,11 @@
 """The built PDMS firmware: artefacts, memory budget, and the real .elf booting and speaking in simavr.
 
-These run the exact binary that is flashed (build/firmware/pdms.elf) on simavr's ATmega2560 at 16 MHz,
-in simulated time (deterministic: the analog inputs are constant and the host bytes arrive at fixed
-simulated milliseconds). The full rig with ptys and fault injection is hil/; this checks the build.
+These run the exact binary that is flashed (build/firmware/pdms.elf) on the HIL rig's harness
+(pnav_hil.VirtualBoard: simavr's ATmega2560 at 16 MHz behind a pty), in lock-step simulated time
+(deterministic: the analog inputs are constant or step at fixed times and the host bytes are written at
+fixed simulated milliseconds; board_run.py). tests/hil holds the rig's own HIL tests; these check the
+firmware's behaviour command by command. Pin changes carry the simulated time of the write; a frame is
+known to within one 1 ms step (after_us, by_us).
 Like a real host, the scripts send a command only after the handshake's answer (18 frames, about 6 ms at
 1 Mbaud after a HELLO at 5 ms) is over: meanwhile the board answers NAK busy.
 """
@@ -79,13 +82,15 @@ def test_build_fits_the_ram_budget_and_has_its_interrupts(firmware_elf: Path) ->
     assert "analogRead" not in names
 
 
-def test_boots_into_the_boot_relay_states_and_announces_itself(simavr, firmware_elf: Path) -> None:
+def test_boots_into_the_boot_relay_states_and_announces_itself(run_board) -> None:
     """GIVEN a fresh board (blank EEPROM) WHEN it runs 30 ms THEN PORTA gets the boot levels once, within
-    5 ms of reset, and the board sends DEVICE_INFO (request 0, power-on) and an EEPROM_INVALID fault."""
-    run = simavr.run(30)
+    5 ms of reset, all eight relay pins become outputs, and the board sends DEVICE_INFO (request 0,
+    power-on) and an EEPROM_INVALID fault, and does not reset."""
+    run = run_board(30)
     assert run.porta and run.porta[0][1] == BOOT_LEVELS
     assert run.porta[0][0] < 5000
     assert [value for _, value in run.porta] == [BOOT_LEVELS]
+    assert run.pins[-1].ddra == 0xFF and run.pins[-1].porta == BOOT_LEVELS  # all 8 relay pins driven
     info = run.messages(DeviceInfo)
     assert len(info) == 1
     assert info[0].request_id == 0
@@ -96,25 +101,27 @@ def test_boots_into_the_boot_relay_states_and_announces_itself(simavr, firmware_
     faults = run.messages(Fault)
     assert [f.kind for f in faults] == [FaultKind.EEPROM_INVALID]
     assert run.decoder.counters.crc_errors == 0
+    assert not run.resets
 
 
-def test_handshake_then_set_relays_switches_the_pins_before_the_ack(simavr, new_script) -> None:
+def test_handshake_then_set_relays_switches_the_pins_before_the_ack(run_board, new_script) -> None:
     """GIVEN a booted board WHEN the host says HELLO at 10 ms and switches the motors on at 30 ms THEN the
     tables come back with the ACK, the motors' pin goes low within 2 ms, and the ACK comes after it."""
     script = new_script().at(10, hello(1)).at(30, SetRelays(request_id=2, relay_mask=0x01, relay_state=0x01))
-    run = simavr.run(60, script)
+    run = run_board(60, script)
     assert len(run.messages(ChannelInfo)) == 8
     assert len(run.messages(RelayInfo)) == 8
     assert run.messages(ChannelInfo)[0].sensor == SensorType.INA169
-    changes = [(t, value) for t, value in run.porta if value != BOOT_LEVELS]
-    assert changes and changes[0][1] == 0x00
-    ack = [t for t in run.timed(Ack) if t.frame.message.request_id == 2]
+    changes = [event for event in run.pins if event.porta != BOOT_LEVELS]
+    assert changes and changes[0].porta == 0x00
+    ack = [t for t in run.timed(Ack) if t.message.request_id == 2]
     assert ack
-    assert 30000 < changes[0][0] < 32000
-    assert changes[0][0] < ack[0].end_us
+    assert 30000 < changes[0].t_us < 32000
+    # the ACK's first byte was not yet sent when the pin changed (the harness counts UART bytes)
+    assert changes[0].tx_bytes <= ack[0].start_offset
 
 
-def test_streams_1khz_telemetry_with_the_converted_inputs(simavr, new_script) -> None:
+def test_streams_1khz_telemetry_with_the_converted_inputs(run_board, new_script) -> None:
     """GIVEN 1.000 A on the INA169 (1000 mV), +2.000 A on the first ACS712 (2500 + 370 mV) and 24 V on the
     motor divider (2182 mV) WHEN the host streams all 8 channels at 1 kHz for 1 s THEN frames arrive at
     >= 950 per second with consecutive sample_seq, the values are within 2 % (+ one ADC step), the ADC
@@ -126,13 +133,13 @@ def test_streams_1khz_telemetry_with_the_converted_inputs(simavr, new_script) ->
     )
     for ms in range(100, 1100, 100):
         script.at(ms, Heartbeat(host_uptime_ms=ms))
-    run = simavr.run(1050, script, adc_mv={0: 1000, 1: 2870, 2: 2500, 3: 2500, 4: 2182})
-    frames = [t for t in run.timed(Telemetry) if t.end_us > 100_000]
-    duration_s = (frames[-1].end_us - frames[0].end_us) / 1e6
+    run = run_board(1050, script, adc_mv={0: 1000, 1: 2870, 2: 2500, 3: 2500, 4: 2182})
+    frames = [t for t in run.timed(Telemetry) if t.after_us >= 100_000]
+    duration_s = (frames[-1].by_us - frames[0].after_us) / 1e6  # at least the true span
     assert len(frames) / duration_s >= 950
-    seqs = [t.frame.message.sample_seq for t in frames]
+    seqs = [t.message.sample_seq for t in frames]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
-    last = frames[-1].frame.message
+    last = frames[-1].message
     assert abs(last.mean_milli[0] - 1000) <= 20 + 5
     assert abs(last.mean_milli[1] - 2000) <= 40 + 27
     assert abs(last.mean_milli[4] - 24000) <= 480 + 54
@@ -145,13 +152,13 @@ def test_streams_1khz_telemetry_with_the_converted_inputs(simavr, new_script) ->
     assert 8192 - RAM_BUDGET_BYTES - 512 < status[-1].free_ram_bytes < 8192
 
 
-def test_heartbeat_silence_puts_the_relays_in_their_safe_state(simavr, new_script) -> None:
+def test_heartbeat_silence_puts_the_relays_in_their_safe_state(run_board, new_script) -> None:
     """GIVEN everything switched on and heartbeats every 100 ms until 300 ms WHEN the host falls silent
     THEN within the 500 ms timeout plus one heartbeat period the motors are off and compute stays on."""
     script = new_script().at(5, hello(1)).at(20, SetRelays(request_id=2, relay_mask=0x0F, relay_state=0x0F))
     for ms in (100, 200, 300):
         script.at(ms, Heartbeat(host_uptime_ms=ms))
-    run = simavr.run(1000, script)
+    run = run_board(1000, script)
     all_on = [t for t, value in run.porta if value == 0x00]
     safe = [t for t, value in run.porta if value == BOOT_LEVELS and t > 100_000]
     assert all_on and 20_000 < all_on[0] < 22_000
@@ -159,7 +166,7 @@ def test_heartbeat_silence_puts_the_relays_in_their_safe_state(simavr, new_scrip
     assert FaultKind.HEARTBEAT_LOST in [f.kind for f in run.messages(Fault)]
 
 
-def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_path: Path) -> None:
+def test_calibration_saved_to_eeprom_survives_a_restart(run_board, new_script, tmp_path: Path) -> None:
     """GIVEN a calibration saved with SAVE_CONFIG into an EEPROM file WHEN a new simulation boots from that
     file THEN there is no EEPROM fault and GET_CONFIG returns the saved zero and gain."""
     eeprom = tmp_path / "eeprom.bin"
@@ -173,11 +180,11 @@ def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_
     first.at(25, SaveConfig(request_id=3))
     for ms in range(100, 2000, 100):
         first.at(ms, Heartbeat(host_uptime_ms=ms))
-    saved = simavr.run(2000, first, eeprom=eeprom)
+    saved = run_board(2000, first, eeprom=eeprom)
     assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
 
     second = new_script().at(5, hello(1)).at(20, GetConfig(request_id=2))
-    restarted = simavr.run(40, second, eeprom=eeprom)
+    restarted = run_board(40, second, eeprom=eeprom)
     assert FaultKind.EEPROM_INVALID not in [f.kind for f in restarted.messages(Fault)]
     assert [i.config_source for i in restarted.messages(DeviceInfo)] == [ConfigSource.EEPROM] * 2
     config = restarted.messages(Config)
@@ -186,27 +193,28 @@ def test_calibration_saved_to_eeprom_survives_a_restart(simavr, new_script, tmp_
     assert channel and channel[0].zero_counts_x16 == 8300 and channel[0].gain_ppm == 1_015_000
 
 
-def test_reboot_command_restarts_the_board_with_a_software_reset_cause(simavr, new_script) -> None:
+def test_reboot_command_restarts_the_board_with_a_software_reset_cause(run_board, new_script) -> None:
     """GIVEN a connected board WHEN the host sends REBOOT with the magic THEN the ACK comes, the board
     restarts through the watchdog and announces itself again with reset cause SOFTWARE."""
     script = new_script().at(5, hello(1)).at(20, Reboot(request_id=2, confirm=REBOOT_MAGIC))
-    run = simavr.run(100, script)
+    run = run_board(100, script)
     infos = run.messages(DeviceInfo)
     assert any(a.request_id == 2 for a in run.messages(Ack))
     boots = [i for i in infos if i.request_id == 0]
     assert len(boots) == 2
     assert boots[1].reset_cause & ResetCause.SOFTWARE
     assert not boots[1].reset_cause & ResetCause.WATCHDOG
+    assert len(run.resets) == 1 and run.resets[0][1] == "chip" and run.resets[0][0] > 20_000
 
 
-def test_overcurrent_on_the_motor_rail_trips_the_motors_relay(simavr, new_script) -> None:
+def test_overcurrent_on_the_motor_rail_trips_the_motors_relay(run_board, new_script) -> None:
     """GIVEN the motors switched on and the default limit (4.5 A for 100 ms on the INA169 channel) WHEN the
     motor current steps from 1 A to 4.8 A at 200 ms THEN the motors' pin goes high (relay off) between 100
     and 102 ms later, the other relays stay on, and a FAULT names channel 0."""
     script = new_script().at(5, hello(1)).at(20, SetRelays(request_id=2, relay_mask=0x01, relay_state=0x01))
     for ms in range(100, 500, 100):
         script.at(ms, Heartbeat(host_uptime_ms=ms))
-    run = simavr.run(500, script, adc_mv={0: 1000}, adc_steps=[(200, 0, 4800)])
+    run = run_board(500, script, adc_mv={0: 1000}, adc_steps=[(200, 0, 4800)])
     tripped = [t for t, value in run.porta if value == BOOT_LEVELS and t > 20_000]
     assert tripped and 300_000 <= tripped[0] <= 302_000
     faults = [f for f in run.messages(Fault) if f.kind == FaultKind.OVERCURRENT]
@@ -215,18 +223,18 @@ def test_overcurrent_on_the_motor_rail_trips_the_motors_relay(simavr, new_script
     assert faults[0].relay_state & 0x0E == 0x0E
 
 
-def test_garbage_on_the_wire_never_moves_a_relay(simavr, new_script) -> None:
+def test_garbage_on_the_wire_never_moves_a_relay(run_board, new_script) -> None:
     """GIVEN a connected board with its relays set WHEN 3,000 seeded random bytes arrive THEN PORTA keeps
     its value, STATUS counts the rejected frames, and a SET_RELAYS after them is still executed."""
     rng = random.Random(7)
     script = new_script().at(5, hello(1)).at(20, SetRelays(request_id=2, relay_mask=0x0F, relay_state=0x05))
     for chunk in range(30):
-        script.sends.append((40 + chunk * 5, bytes(rng.randrange(256) for _ in range(100))))
-    script.sends.append((300, b"\x00"))
+        script.raw(40 + chunk * 5, bytes(rng.randrange(256) for _ in range(100)))
+    script.raw(300, b"\x00")
     script.at(301, SetRelays(request_id=3, relay_mask=0x0F, relay_state=0x0F))
     for ms in range(400, 1100, 100):
         script.at(ms, Heartbeat(host_uptime_ms=ms))
-    run = simavr.run(1050, script)
+    run = run_board(1050, script)
     set_by_command = 0x0F & ~0x05  # active-low: relays 0 and 2 on -> pins low
     changes = [value for t, value in run.porta if 20_000 < t < 300_000]
     assert changes == [set_by_command]
@@ -236,23 +244,22 @@ def test_garbage_on_the_wire_never_moves_a_relay(simavr, new_script) -> None:
     assert status.rx_crc_errors + status.rx_bad_frames + status.rx_overruns > 10
 
 
-def test_a_hung_main_loop_is_reset_by_the_watchdog_and_says_so(
-    simavr, new_script, symbol_address, firmware_elf: Path
-) -> None:
-    """GIVEN a connected board WHEN its main loop hangs at 50 ms (the program counter is sent into
-    avr-libc's endless __stop_program with interrupts on) THEN the 250 ms watchdog resets it, and it boots
-    again announcing reset cause WATCHDOG with a FAULT watchdog_reset."""
-    hang_at = symbol_address(firmware_elf, "__stop_program")
+def test_a_hung_main_loop_is_reset_by_the_watchdog_and_says_so(run_board, new_script) -> None:
+    """GIVEN a connected board WHEN its main loop hangs at 50 ms (the harness's `hang`: the instruction at
+    the program counter becomes a jump to itself, interrupts stay on) THEN the 250 ms watchdog resets the
+    chip, and it boots again announcing reset cause WATCHDOG with a FAULT watchdog_reset."""
     script = new_script().at(5, hello(1))
-    run = simavr.run(400, script, jump=(50, hang_at))
-    boots = [t for t in run.timed(DeviceInfo) if t.frame.message.request_id == 0]
+    run = run_board(400, script, hang_at_ms=50)
+    assert len(run.resets) == 1 and run.resets[0][1] == "chip"
+    assert 50_000 + 240_000 <= run.resets[0][0] <= 50_000 + 280_000
+    boots = [t for t in run.timed(DeviceInfo) if t.message.request_id == 0]
     assert len(boots) == 2
-    assert 50_000 + 240_000 <= boots[1].end_us <= 50_000 + 280_000
-    assert boots[1].frame.message.reset_cause & ResetCause.WATCHDOG
+    assert boots[1].after_us >= 50_000 + 240_000 and boots[1].by_us <= 50_000 + 280_000
+    assert boots[1].message.reset_cause & ResetCause.WATCHDOG
     assert FaultKind.WATCHDOG_RESET in [f.kind for f in run.messages(Fault)]
 
 
-def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_script, tmp_path: Path) -> None:
+def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(run_board, new_script, tmp_path: Path) -> None:
     """GIVEN an EEPROM file holding a saved configuration with one byte of the image flipped WHEN the board
     boots from it THEN DEVICE_INFO (at boot and on HELLO) says defaults_eeprom_invalid, a FAULT
     eeprom_invalid is sent, and GET_CONFIG shows the datasheet default zero (512 x 16) for channel 2."""
@@ -267,7 +274,7 @@ def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_scrip
     first.at(25, SaveConfig(request_id=3))
     for ms in range(100, 2000, 100):
         first.at(ms, Heartbeat(host_uptime_ms=ms))
-    saved = simavr.run(2000, first, eeprom=eeprom)
+    saved = run_board(2000, first, eeprom=eeprom)
     assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
     image = bytearray(eeprom.read_bytes())
     assert len(image) == 4096 and image[8] != 0xFF
@@ -275,7 +282,7 @@ def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_scrip
     eeprom.write_bytes(bytes(image))
 
     second = new_script().at(5, hello(4)).at(20, GetConfig(request_id=5))
-    restarted = simavr.run(40, second, eeprom=eeprom)
+    restarted = run_board(40, second, eeprom=eeprom)
     infos = restarted.messages(DeviceInfo)
     assert [i.request_id for i in infos] == [0, 4]
     assert all(i.config_source == ConfigSource.DEFAULTS_EEPROM_INVALID for i in infos)
@@ -286,18 +293,18 @@ def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(simavr, new_scrip
     assert channel and channel[0].zero_counts_x16 == 512 * 16
 
 
-def test_a_hash_mismatch_is_answered_with_device_info_then_nak(simavr, new_script) -> None:
+def test_a_hash_mismatch_is_answered_with_device_info_then_nak(run_board, new_script) -> None:
     """GIVEN a booted board WHEN a host with another definition hash says HELLO (request 7) at 10 ms THEN the
     board answers DEVICE_INFO echoing request 7 with its own hash, then NAK hash_mismatch, sends no tables,
     keeps its boot relay levels and streams nothing."""
     other = Hello(
         request_id=7, protocol_version=PROTOCOL_VERSION, definition_hash=DEFINITION_HASH ^ 0x5A5A5A5A
     )
-    run = simavr.run(60, new_script().at(10, other))
-    answers = [t for t in run.frames if t.end_us > 10_000 and not isinstance(t.frame.message, Status)]
-    kinds = [type(t.frame.message) for t in answers]
+    run = run_board(60, new_script().at(10, other))
+    answers = [t for t in run.frames if t.by_us > 10_000 and not isinstance(t.message, Status)]
+    kinds = [type(t.message) for t in answers]
     assert kinds == [DeviceInfo, Nak]
-    info, nak = answers[0].frame.message, answers[1].frame.message
+    info, nak = answers[0].message, answers[1].message
     assert info.request_id == 7 and info.definition_hash == DEFINITION_HASH
     assert nak.request_id == 7 and nak.result == ResultCode.HASH_MISMATCH and nak.field_index == 2
     assert [value for _, value in run.porta] == [BOOT_LEVELS]
@@ -305,7 +312,7 @@ def test_a_hash_mismatch_is_answered_with_device_info_then_nak(simavr, new_scrip
 
 
 def test_a_restarted_host_reusing_request_ids_is_not_answered_from_the_old_session(
-    simavr, new_script
+    run_board, new_script
 ) -> None:
     """GIVEN a session in which CONFIGURE_STREAM request 2 started a 200 Hz stream WHEN the host restarts
     without resetting the board (HELLO 1 again) and sends its request 2 to stop the stream THEN the board
@@ -317,9 +324,28 @@ def test_a_restarted_host_reusing_request_ids_is_not_answered_from_the_old_sessi
         .at(60, hello(1))
         .at(80, ConfigureStream(request_id=2, rate_hz=0, averaging_samples=1, channel_mask=0x01))
     )
-    run = simavr.run(150, script)
-    telemetry_end_us = [t.end_us for t in run.timed(Telemetry)]
-    assert len([t for t in telemetry_end_us if t < 60_000]) >= 5
-    assert telemetry_end_us and max(telemetry_end_us) < 82_000
+    run = run_board(150, script)
+    telemetry = run.timed(Telemetry)
+    assert len([t for t in telemetry if t.by_us <= 60_000]) >= 5
+    assert telemetry and max(t.by_us for t in telemetry) <= 82_000
     acks = [a for a in run.messages(Ack) if a.request_id == 2]
     assert len(acks) == 2
+
+
+def test_a_scripted_run_is_deterministic(run_board, new_script) -> None:
+    """GIVEN one script (handshake, relays, a 1 kHz stream, an input step) WHEN it runs twice in lock-step
+    THEN both runs see the same frames at the same stream offsets and windows, and the same pin times."""
+
+    def once() -> tuple[list[tuple[float, int, object]], list[tuple[float, int]]]:
+        script = (
+            new_script()
+            .at(5, hello(1))
+            .at(20, SetRelays(request_id=2, relay_mask=0x03, relay_state=0x01))
+            .at(25, ConfigureStream(request_id=3, rate_hz=1000, averaging_samples=1, channel_mask=0x0F))
+        )
+        run = run_board(60, script, adc_mv={0: 1000}, adc_steps=[(40, 0, 1500)])
+        return [(t.by_us, t.start_offset, t.message) for t in run.frames], run.porta
+
+    first, second = once(), once()
+    assert len([m for _, _, m in first[0] if isinstance(m, Telemetry)]) >= 30
+    assert first == second

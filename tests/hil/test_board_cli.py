@@ -136,6 +136,7 @@ def test_sigterm_stops_a_lock_step_board_cleanly(
         (["--voltage", "motor_24v=abc"], "NAME=NUMBER"),
         (["--seed", "-1"], "0 .. 2^64-1"),
         (["--profile", "nope"], "profile nope not found"),
+        (["--profile", "turtlebot_waffle"], "[board] is missing; add a [board] table"),
         (["--firmware", "/nonexistent.elf"], "does not exist"),
         (["--eeprom", "{tmp}/short.bin"], "not a 4096-byte EEPROM image; delete it or pass another file"),
         (["--link", "{tmp}/no/such/dir/pdms0"], "; choose a path in an existing, writable folder"),
@@ -146,8 +147,8 @@ def test_bad_input_is_one_line_and_exit_2(
     args: list[str], message: str, harness_path: Path, selftest_elf: Path, tmp_path: Path
 ) -> None:
     """GIVEN a malformed or non-finite --rail/--voltage, an unknown rail, a negative seed, an unknown
-    profile, a missing firmware, an EEPROM image of the wrong size, a link in a missing folder or on an
-    existing directory
+    profile, a profile without board tables (validated by pnav.board_profile), a missing firmware, an
+    EEPROM image of the wrong size, a link in a missing folder or on an existing directory
     WHEN `pnav board` starts
     THEN it exits with 2 and one error line naming the problem (and the fix), and leaves no link behind."""
     (tmp_path / "short.bin").write_bytes(b"\x00" * 10)

@@ -35,6 +35,24 @@ def test_donkey_board_tables() -> None:
     assert profile.relay_mask("safe_on") == 0b1110 and profile.channel_mask == 0xFF
 
 
+def test_front_end_parts_are_kept_with_defaults_applied(tmp_path: Path) -> None:
+    """GIVEN the Donkey profile with the INA169's r_load_ohm left out
+    WHEN its board tables load
+    THEN the INA169 channel carries the shunt and the 10 kOhm default load (what the rig's sensor model is
+    built from), each divider its ratio, and the ACS712 channels no parts."""
+    profile = load_board_profile(write_profile(tmp_path, ("r_load_ohm = 10000.0\n", "")))
+    motor = profile.channel(0)
+    assert (motor.r_shunt_ohm, motor.r_load_ohm, motor.divider_ratio) == (0.1, 10000.0, None)
+    assert {c.index: c.divider_ratio for c in profile.channels if c.measures_voltage} == {
+        4: 11.0,
+        5: 4.0,
+        6: 6.0,
+        7: 2.0,
+    }
+    acs = profile.channel(1)
+    assert (acs.r_shunt_ohm, acs.r_load_ohm, acs.divider_ratio) == (None, None, None)
+
+
 def write_profile(tmp_path: Path, edit: tuple[str, str]) -> Path:
     text = (PROFILES_DIR / "donkey.toml").read_text()
     old, new = edit

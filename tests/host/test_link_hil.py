@@ -24,6 +24,7 @@ from pnav.board_profile import BoardProfile, load_board_profile
 from pnav.errors import PnavError
 from pnav.link.board import Board, HashMismatchError
 from pnav.link.core import LinkState
+from pnav_hil.lockstep import LockStepClock
 
 pytestmark = pytest.mark.hil
 
@@ -66,46 +67,6 @@ def artefacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return harness, copy
 
 
-class _Client:
-    """The host's transport as the harness's lock-step client. Bytes the board sent before the port was
-    (re)opened were flushed by the open, so only later ones are waited for."""
-
-    def __init__(self, transport: Any, base_rx: int) -> None:
-        self.transport = transport
-        self.base_rx = base_rx
-
-    @property
-    def bytes_written(self) -> int:
-        return int(self.transport.bytes_written)
-
-    @property
-    def bytes_received(self) -> int:
-        return int(self.transport.bytes_received)
-
-    def wait_received(self, total: int, timeout_s: float = 10.0) -> bool:
-        return bool(self.transport.wait_received(total - self.base_rx, timeout_s))
-
-
-class LockstepClock:
-    """Time is the simulated board's; sleeping runs the board for that long in lock-step."""
-
-    def __init__(self, virtual: Any) -> None:
-        self.virtual = virtual
-        self.board: Board | None = None
-        self._client: _Client | None = None
-
-    def now_s(self) -> float:
-        return float(self.virtual.now_us) / 1e6
-
-    def sleep_s(self, duration_s: float) -> None:
-        transport = None if self.board is None else self.board.transport
-        if transport is None:
-            self._client = None
-        elif self._client is None or self._client.transport is not transport:
-            self._client = _Client(transport, self.virtual.pty_tx_bytes)
-        self.virtual.advance_us(max(duration_s, 1e-6) * 1e6, client=self._client)
-
-
 @pytest.fixture
 def profile() -> BoardProfile:
     return load_board_profile("donkey")
@@ -123,9 +84,9 @@ def virtual(tmp_path: Path, artefacts: tuple[Path, Path]) -> Iterator[Any]:
 
 
 def connected_board(virtual: Any, profile: BoardProfile) -> Board:
-    clock = LockstepClock(virtual)
+    clock = LockStepClock(virtual)
     board = Board(str(virtual.link_path), profile, clock, poll_s=0.002)
-    clock.board = board
+    clock.attach(board)
     board.connect(timeout_s=5.0)
     return board
 
@@ -206,9 +167,9 @@ def test_other_definition_hash_is_refused(virtual: Any, profile: BoardProfile, m
     WHEN it connects (the board boots meanwhile, so its boot DEVICE_INFO tells its hash)
     THEN the real firmware refuses it and the error prints both hashes and the fix."""
     monkeypatch.setattr(wire, "DEFINITION_HASH", wire.DEFINITION_HASH ^ 0x00FF00FF)
-    clock = LockstepClock(virtual)
+    clock = LockStepClock(virtual)
     board = Board(str(virtual.link_path), profile, clock)
-    clock.board = board
+    clock.attach(board)
     with board, pytest.raises(HashMismatchError) as caught:
         board.connect(timeout_s=5.0)
     message = str(caught.value)
@@ -268,14 +229,75 @@ def realtime_virtual(tmp_path: Path, artefacts: tuple[Path, Path]) -> Iterator[A
 
 
 def test_cli_monitor_once_json_on_the_virtual_board(realtime_virtual: Any) -> None:
-    """GIVEN the virtual board in real time with 3 A on the 12 V input WHEN `pnav monitor --once --json`
-    THEN the snapshot shows it within the board's error, with the relays and link counters."""
+    """GIVEN the virtual board in real time (blank EEPROM) with 3 A on the 12 V input
+    WHEN `pnav monitor --once --json`
+    THEN the snapshot shows it within the board's error, with the relays, link counters and the board's
+    config_source (defaults_eeprom_blank), and stderr holds one warning line (exit 0: not an error)."""
     realtime_virtual.set_rail_current("input_12v", 3.0)
     result = run_pnav("monitor", "--port", str(realtime_virtual.link_path), "--once", "--json")
     assert result.returncode == 0, result.stderr
     snapshot = json.loads(result.stdout)
     assert snapshot["power"]["rails"]["input_12v"]["current_ma"] == pytest.approx(3000, abs=0.02 * 3000)
     assert snapshot["relays"]["lidar"] is True and snapshot["link"]["frames_ok"] > 10
+    assert snapshot["board"]["config_source"] == "defaults_eeprom_blank"
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pnav monitor: warning: "), result.stderr
+    assert "datasheet defaults" in lines[0] and "pnav calibrate" in lines[0]
+
+
+def test_cli_live_monitor_warns_once_across_a_board_reset(realtime_virtual: Any) -> None:
+    """GIVEN `pnav monitor --json` streaming snapshots from a board on a blank EEPROM
+    WHEN the board resets and the monitor handshakes again (the board still on defaults)
+    THEN the monitor keeps running and stderr holds the defaults warning once, not once per handshake."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pnav", "monitor", "--port", str(realtime_virtual.link_path), "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert process.stdout is not None
+        first = json.loads(process.stdout.readline())
+        assert first["board"]["config_source"] == "defaults_eeprom_blank"
+        realtime_virtual.reset()
+        deadline = time.monotonic() + 30
+        snapshot = first
+        while time.monotonic() < deadline and not (
+            snapshot["link"]["board_resets"] >= 1 and snapshot["link_state"] == "connected"
+        ):
+            snapshot = json.loads(process.stdout.readline())
+        assert snapshot["link"]["board_resets"] >= 1 and snapshot["link_state"] == "connected"
+        assert snapshot["board"]["config_source"] == "defaults_eeprom_blank"
+    finally:
+        process.terminate()
+        _, stderr = process.communicate(timeout=30)
+    warnings = [line for line in stderr.splitlines() if line.startswith("pnav monitor: warning: ")]
+    assert len(warnings) == 1, stderr
+
+
+def test_cli_calibrate_then_restart_runs_on_the_saved_eeprom(
+    tmp_path: Path, artefacts: tuple[Path, Path]
+) -> None:
+    """GIVEN a real-time virtual board on a blank EEPROM file, whose monitor table says
+    config defaults_eeprom_blank
+    WHEN `pnav calibrate` zeroes and saves, and the board (harness) is restarted on the same file
+    THEN the `pnav monitor --once` table says config eeprom and nothing is warned on stderr."""
+    from pnav_hil.board import VirtualBoard
+
+    harness, firmware = artefacts
+    eeprom = tmp_path / "eeprom.bin"
+    with VirtualBoard(firmware, tmp_path / "a0", harness=harness, eeprom_path=eeprom, realtime=True) as board:
+        port = str(board.link_path)
+        before = run_pnav("monitor", "--port", port, "--once", "--duration", "0.2")
+        assert before.returncode == 0, before.stderr
+        assert "config defaults_eeprom_blank" in before.stdout and "warning" in before.stderr
+        calibrated = run_pnav("calibrate", "--port", port, "--samples", "64")
+        assert calibrated.returncode == 0, calibrated.stderr
+        assert json.loads(calibrated.stdout)["saved"] is True
+    with VirtualBoard(firmware, tmp_path / "a1", harness=harness, eeprom_path=eeprom, realtime=True) as board:
+        after = run_pnav("monitor", "--port", str(board.link_path), "--once", "--duration", "0.2")
+    assert after.returncode == 0, after.stderr
+    assert "config eeprom" in after.stdout and after.stderr == ""
 
 
 def test_cli_record_closes_cleanly_on_sigterm(realtime_virtual: Any, tmp_path: Path) -> None:
@@ -366,9 +388,9 @@ def test_other_hash_without_a_boot_announcement_names_both_hashes(
     connected_board(virtual, profile).close()
     host_hash = board_hash ^ 0x00FF00FF
     monkeypatch.setattr(wire, "DEFINITION_HASH", host_hash)
-    clock = LockstepClock(virtual)
+    clock = LockStepClock(virtual)
     board = Board(str(virtual.link_path), profile, clock)
-    clock.board = board
+    clock.attach(board)
     with board, pytest.raises(HashMismatchError) as caught:
         board.connect(timeout_s=5.0)
     message = str(caught.value)
@@ -406,3 +428,67 @@ def test_overcurrent_trip_is_reported_and_cleared(virtual: Any, profile: BoardPr
         assert virtual.relay_states()["motors"] is True
         assert board.last_sample is not None
         assert not board.last_sample.fault_flags & wire.FaultFlags.OVERCURRENT
+
+
+def _flip_first_image_byte(eeprom: Path) -> None:
+    image = bytearray(eeprom.read_bytes())
+    offset = next(i for i, byte in enumerate(image) if byte != 0xFF)
+    image[offset] ^= 0x01
+    eeprom.write_bytes(bytes(image))
+
+
+def test_config_source_follows_the_eeprom(
+    tmp_path: Path, artefacts: tuple[Path, Path], profile: BoardProfile
+) -> None:
+    """GIVEN the real firmware with a blank EEPROM file
+    WHEN the host connects THEN DEVICE_INFO says defaults_eeprom_blank, the Board API shows it and warns;
+    WHEN the host zeroes and saves, and the chip resets THEN it says eeprom and there is no warning;
+    WHEN the harness restarts on the same file THEN still eeprom;
+    WHEN one byte of the saved image is flipped and the harness restarts THEN defaults_eeprom_invalid."""
+    from pnav_hil.board import VirtualBoard
+
+    harness, firmware = artefacts
+    eeprom = tmp_path / "eeprom.bin"
+
+    def boot(name: str) -> tuple[Any, Board]:
+        virtual = VirtualBoard(firmware, tmp_path / name, harness=harness, eeprom_path=eeprom).start()
+        return virtual, connected_board(virtual, profile)
+
+    virtual, board = boot("blank")
+    try:
+        assert board.info is not None
+        assert board.info.device.config_source is wire.ConfigSource.DEFAULTS_EEPROM_BLANK
+        device = board.snapshot()["board"]
+        assert device is not None and device["config_source"] == "defaults_eeprom_blank"
+        warning = board.config_warning()
+        assert warning is not None and "defaults_eeprom_blank" in warning and "pnav calibrate" in warning
+        assert "\n" not in warning
+        board.calibrate_zero(sample_count=64)
+        board.save_config()
+        virtual.reset()
+        assert board.wait_until(lambda: board.core.counters.board_resets >= 1 and board.core.connected, 5.0)
+        assert board.device_info() == {**device, "config_source": "eeprom", "reset_cause": 0x02}
+        assert board.config_warning() is None
+    finally:
+        board.close()
+        virtual.close()
+
+    virtual, board = boot("restarted")
+    try:
+        device = board.device_info()
+        assert device is not None and device["config_source"] == "eeprom"
+        assert board.config_warning() is None
+    finally:
+        board.close()
+        virtual.close()
+
+    _flip_first_image_byte(eeprom)
+    virtual, board = boot("corrupted")
+    try:
+        device = board.device_info()
+        assert device is not None and device["config_source"] == "defaults_eeprom_invalid"
+        warning = board.config_warning()
+        assert warning is not None and "defaults_eeprom_invalid" in warning and "CRC" in warning
+    finally:
+        board.close()
+        virtual.close()

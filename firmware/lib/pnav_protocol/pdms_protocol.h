@@ -9,6 +9,15 @@
 #include <stdint.h>
 #include <string.h>
 
+#if defined(__AVR__)
+#include <avr/pgmspace.h>
+#define PDMS_CRC_TABLE_STORAGE PROGMEM
+#define PDMS_CRC_TABLE_READ(address) pgm_read_word(address)
+#else
+#define PDMS_CRC_TABLE_STORAGE
+#define PDMS_CRC_TABLE_READ(address) (*(address))
+#endif
+
 namespace pdms {
 
 constexpr uint8_t kProtocolVersion = 1;
@@ -488,13 +497,44 @@ struct DecoderCounters {
 
 namespace detail {
 
-// CRC-16/CCITT-FALSE (poly 0x1021, no reflection, no final xor), one byte at a time without a
-// table.
+// CRC-16/CCITT-FALSE (poly 0x1021, no reflection, no final xor), one table lookup per byte. On the
+// AVR the table lives in flash (PROGMEM): a lookup costs a few cycles where shift-and-xor cost
+// dozens, and the 512 bytes stay out of the 8 KiB of RAM. A function-local static keeps one copy
+// for all sources.
+inline uint16_t crc16_table_entry(uint8_t index) {
+  static const uint16_t kTable[256] PDMS_CRC_TABLE_STORAGE = {
+      0x0000u, 0x1021u, 0x2042u, 0x3063u, 0x4084u, 0x50A5u, 0x60C6u, 0x70E7u, 0x8108u, 0x9129u,
+      0xA14Au, 0xB16Bu, 0xC18Cu, 0xD1ADu, 0xE1CEu, 0xF1EFu, 0x1231u, 0x0210u, 0x3273u, 0x2252u,
+      0x52B5u, 0x4294u, 0x72F7u, 0x62D6u, 0x9339u, 0x8318u, 0xB37Bu, 0xA35Au, 0xD3BDu, 0xC39Cu,
+      0xF3FFu, 0xE3DEu, 0x2462u, 0x3443u, 0x0420u, 0x1401u, 0x64E6u, 0x74C7u, 0x44A4u, 0x5485u,
+      0xA56Au, 0xB54Bu, 0x8528u, 0x9509u, 0xE5EEu, 0xF5CFu, 0xC5ACu, 0xD58Du, 0x3653u, 0x2672u,
+      0x1611u, 0x0630u, 0x76D7u, 0x66F6u, 0x5695u, 0x46B4u, 0xB75Bu, 0xA77Au, 0x9719u, 0x8738u,
+      0xF7DFu, 0xE7FEu, 0xD79Du, 0xC7BCu, 0x48C4u, 0x58E5u, 0x6886u, 0x78A7u, 0x0840u, 0x1861u,
+      0x2802u, 0x3823u, 0xC9CCu, 0xD9EDu, 0xE98Eu, 0xF9AFu, 0x8948u, 0x9969u, 0xA90Au, 0xB92Bu,
+      0x5AF5u, 0x4AD4u, 0x7AB7u, 0x6A96u, 0x1A71u, 0x0A50u, 0x3A33u, 0x2A12u, 0xDBFDu, 0xCBDCu,
+      0xFBBFu, 0xEB9Eu, 0x9B79u, 0x8B58u, 0xBB3Bu, 0xAB1Au, 0x6CA6u, 0x7C87u, 0x4CE4u, 0x5CC5u,
+      0x2C22u, 0x3C03u, 0x0C60u, 0x1C41u, 0xEDAEu, 0xFD8Fu, 0xCDECu, 0xDDCDu, 0xAD2Au, 0xBD0Bu,
+      0x8D68u, 0x9D49u, 0x7E97u, 0x6EB6u, 0x5ED5u, 0x4EF4u, 0x3E13u, 0x2E32u, 0x1E51u, 0x0E70u,
+      0xFF9Fu, 0xEFBEu, 0xDFDDu, 0xCFFCu, 0xBF1Bu, 0xAF3Au, 0x9F59u, 0x8F78u, 0x9188u, 0x81A9u,
+      0xB1CAu, 0xA1EBu, 0xD10Cu, 0xC12Du, 0xF14Eu, 0xE16Fu, 0x1080u, 0x00A1u, 0x30C2u, 0x20E3u,
+      0x5004u, 0x4025u, 0x7046u, 0x6067u, 0x83B9u, 0x9398u, 0xA3FBu, 0xB3DAu, 0xC33Du, 0xD31Cu,
+      0xE37Fu, 0xF35Eu, 0x02B1u, 0x1290u, 0x22F3u, 0x32D2u, 0x4235u, 0x5214u, 0x6277u, 0x7256u,
+      0xB5EAu, 0xA5CBu, 0x95A8u, 0x8589u, 0xF56Eu, 0xE54Fu, 0xD52Cu, 0xC50Du, 0x34E2u, 0x24C3u,
+      0x14A0u, 0x0481u, 0x7466u, 0x6447u, 0x5424u, 0x4405u, 0xA7DBu, 0xB7FAu, 0x8799u, 0x97B8u,
+      0xE75Fu, 0xF77Eu, 0xC71Du, 0xD73Cu, 0x26D3u, 0x36F2u, 0x0691u, 0x16B0u, 0x6657u, 0x7676u,
+      0x4615u, 0x5634u, 0xD94Cu, 0xC96Du, 0xF90Eu, 0xE92Fu, 0x99C8u, 0x89E9u, 0xB98Au, 0xA9ABu,
+      0x5844u, 0x4865u, 0x7806u, 0x6827u, 0x18C0u, 0x08E1u, 0x3882u, 0x28A3u, 0xCB7Du, 0xDB5Cu,
+      0xEB3Fu, 0xFB1Eu, 0x8BF9u, 0x9BD8u, 0xABBBu, 0xBB9Au, 0x4A75u, 0x5A54u, 0x6A37u, 0x7A16u,
+      0x0AF1u, 0x1AD0u, 0x2AB3u, 0x3A92u, 0xFD2Eu, 0xED0Fu, 0xDD6Cu, 0xCD4Du, 0xBDAAu, 0xAD8Bu,
+      0x9DE8u, 0x8DC9u, 0x7C26u, 0x6C07u, 0x5C64u, 0x4C45u, 0x3CA2u, 0x2C83u, 0x1CE0u, 0x0CC1u,
+      0xEF1Fu, 0xFF3Eu, 0xCF5Du, 0xDF7Cu, 0xAF9Bu, 0xBFBAu, 0x8FD9u, 0x9FF8u, 0x6E17u, 0x7E36u,
+      0x4E55u, 0x5E74u, 0x2E93u, 0x3EB2u, 0x0ED1u, 0x1EF0u};
+  return PDMS_CRC_TABLE_READ(&kTable[index]);
+}
+
 inline uint16_t crc16_update(uint16_t crc, uint8_t byte) {
-  uint8_t x = static_cast<uint8_t>((crc >> 8) ^ byte);
-  x = static_cast<uint8_t>(x ^ (x >> 4));
-  return static_cast<uint16_t>(static_cast<uint16_t>(crc << 8) ^ static_cast<uint16_t>(x << 12) ^
-                               static_cast<uint16_t>(x << 5) ^ x);
+  return static_cast<uint16_t>(static_cast<uint16_t>(crc << 8) ^
+                               crc16_table_entry(static_cast<uint8_t>((crc >> 8) ^ byte)));
 }
 
 inline uint8_t popcount8(uint8_t v) {
@@ -517,14 +557,25 @@ inline bool valid_text(const char* s, size_t n) {
   return s[i] == 0;
 }
 
-// Encodes COBS on the fly while computing the CRC; frames are shorter than 254 bytes, so the only
-// code bytes are the leading one and those that replace zeros.
+// The CRC state after CRC_EXTRA, version and msg_id; a type of its own so that it cannot be
+// mistaken for a CRC_EXTRA byte.
+struct HeaderCrc {
+  uint16_t value;
+};
+
+// Encodes COBS in place on the fly while computing the CRC, in one pass; frames are shorter than
+// 254 bytes, so the only code bytes are the leading one and those that replace zeros, and 8-bit
+// positions suffice (cheaper than size_t on the AVR).
 class FrameWriter {
  public:
   FrameWriter(uint8_t* out, uint8_t crc_extra, uint8_t msg_id, uint8_t seq)
-      : out_(out), pos_(1), code_pos_(0), code_(1), crc_(crc16_update(0xFFFFu, crc_extra)) {
-    u8(kProtocolVersion);
-    u8(msg_id);
+      : FrameWriter(out, header_crc(crc_extra, msg_id), msg_id, seq) {}
+  // The generated encoders start from the per-message constant kCrcAfterHeader<Message>, so only
+  // seq and the payload are summed at run time.
+  FrameWriter(uint8_t* out, HeaderCrc after_header, uint8_t msg_id, uint8_t seq)
+      : out_(out), pos_(1), code_pos_(0), code_(1), crc_(after_header.value) {
+    raw(kProtocolVersion);
+    raw(msg_id);
     u8(seq);
   }
   void u8(uint8_t b) {
@@ -554,6 +605,10 @@ class FrameWriter {
   }
 
  private:
+  static HeaderCrc header_crc(uint8_t crc_extra, uint8_t msg_id) {
+    const uint16_t crc = crc16_update(crc16_update(0xFFFFu, crc_extra), kProtocolVersion);
+    return HeaderCrc{crc16_update(crc, msg_id)};
+  }
   void raw(uint8_t b) {
     if (b == 0) {
       out_[code_pos_] = code_;
@@ -565,8 +620,8 @@ class FrameWriter {
     }
   }
   uint8_t* out_;
-  size_t pos_;
-  size_t code_pos_;
+  uint8_t pos_;
+  uint8_t code_pos_;
   uint8_t code_;
   uint16_t crc_;
 };
@@ -627,6 +682,30 @@ constexpr uint8_t kCrcExtraAck = 0xC0;
 constexpr uint8_t kCrcExtraNak = 0xAD;
 constexpr uint8_t kCrcExtraConfig = 0x8E;
 constexpr uint8_t kCrcExtraChannelConfig = 0x4D;
+
+// CRC state after CRC_EXTRA, version and msg_id: where the generated encoders start.
+constexpr HeaderCrc kCrcAfterHeaderHello = {0xE54Au};
+constexpr HeaderCrc kCrcAfterHeaderHeartbeat = {0x3D8Fu};
+constexpr HeaderCrc kCrcAfterHeaderSetRelays = {0xA65Du};
+constexpr HeaderCrc kCrcAfterHeaderConfigureStream = {0x4AE7u};
+constexpr HeaderCrc kCrcAfterHeaderSetCalibration = {0x872Du};
+constexpr HeaderCrc kCrcAfterHeaderCalibrateZero = {0x7708u};
+constexpr HeaderCrc kCrcAfterHeaderSetLimits = {0xF080u};
+constexpr HeaderCrc kCrcAfterHeaderSetFailsafe = {0xAA52u};
+constexpr HeaderCrc kCrcAfterHeaderGetConfig = {0x6262u};
+constexpr HeaderCrc kCrcAfterHeaderSaveConfig = {0x5586u};
+constexpr HeaderCrc kCrcAfterHeaderClearFaults = {0x3368u};
+constexpr HeaderCrc kCrcAfterHeaderReboot = {0x4AB7u};
+constexpr HeaderCrc kCrcAfterHeaderDeviceInfo = {0x10C6u};
+constexpr HeaderCrc kCrcAfterHeaderChannelInfo = {0xAA10u};
+constexpr HeaderCrc kCrcAfterHeaderRelayInfo = {0x24B9u};
+constexpr HeaderCrc kCrcAfterHeaderTelemetry = {0xF5F5u};
+constexpr HeaderCrc kCrcAfterHeaderStatus = {0xB174u};
+constexpr HeaderCrc kCrcAfterHeaderFault = {0x7537u};
+constexpr HeaderCrc kCrcAfterHeaderAck = {0xF158u};
+constexpr HeaderCrc kCrcAfterHeaderNak = {0x3843u};
+constexpr HeaderCrc kCrcAfterHeaderConfig = {0x163Au};
+constexpr HeaderCrc kCrcAfterHeaderChannelConfig = {0x79BCu};
 
 inline bool message_info(uint8_t msg_id, uint8_t* crc_extra, Direction* direction) {
   switch (msg_id) {
@@ -741,7 +820,8 @@ inline size_t payload_bytes(const Hello& msg) {
 inline size_t encode(const Hello& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraHello, static_cast<uint8_t>(MsgId::kHello), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderHello, static_cast<uint8_t>(MsgId::kHello),
+                        seq);
   w.u16(msg.request_id);
   w.u8(msg.protocol_version);
   w.u32(msg.definition_hash);
@@ -792,8 +872,8 @@ inline size_t payload_bytes(const Heartbeat& msg) {
 inline size_t encode(const Heartbeat& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraHeartbeat, static_cast<uint8_t>(MsgId::kHeartbeat),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderHeartbeat,
+                        static_cast<uint8_t>(MsgId::kHeartbeat), seq);
   w.u32(msg.host_uptime_ms);
   return w.finish();
 }
@@ -840,8 +920,8 @@ inline size_t payload_bytes(const SetRelays& msg) {
 inline size_t encode(const SetRelays& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraSetRelays, static_cast<uint8_t>(MsgId::kSetRelays),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderSetRelays,
+                        static_cast<uint8_t>(MsgId::kSetRelays), seq);
   w.u16(msg.request_id);
   w.u8(msg.relay_mask);
   w.u8(msg.relay_state);
@@ -894,7 +974,7 @@ inline size_t payload_bytes(const ConfigureStream& msg) {
 inline size_t encode(const ConfigureStream& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraConfigureStream,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderConfigureStream,
                         static_cast<uint8_t>(MsgId::kConfigureStream), seq);
   w.u16(msg.request_id);
   w.u16(msg.rate_hz);
@@ -952,7 +1032,7 @@ inline size_t payload_bytes(const SetCalibration& msg) {
 inline size_t encode(const SetCalibration& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraSetCalibration,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderSetCalibration,
                         static_cast<uint8_t>(MsgId::kSetCalibration), seq);
   w.u16(msg.request_id);
   w.u8(msg.channel);
@@ -1010,7 +1090,7 @@ inline size_t payload_bytes(const CalibrateZero& msg) {
 inline size_t encode(const CalibrateZero& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraCalibrateZero,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderCalibrateZero,
                         static_cast<uint8_t>(MsgId::kCalibrateZero), seq);
   w.u16(msg.request_id);
   w.u8(msg.channel_mask);
@@ -1065,8 +1145,8 @@ inline size_t payload_bytes(const SetLimits& msg) {
 inline size_t encode(const SetLimits& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraSetLimits, static_cast<uint8_t>(MsgId::kSetLimits),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderSetLimits,
+                        static_cast<uint8_t>(MsgId::kSetLimits), seq);
   w.u16(msg.request_id);
   w.u8(msg.channel);
   w.u16(msg.threshold_ma);
@@ -1123,7 +1203,7 @@ inline size_t payload_bytes(const SetFailsafe& msg) {
 inline size_t encode(const SetFailsafe& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraSetFailsafe,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderSetFailsafe,
                         static_cast<uint8_t>(MsgId::kSetFailsafe), seq);
   w.u16(msg.request_id);
   w.u16(msg.heartbeat_timeout_ms);
@@ -1178,8 +1258,8 @@ inline size_t payload_bytes(const GetConfig& msg) {
 inline size_t encode(const GetConfig& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraGetConfig, static_cast<uint8_t>(MsgId::kGetConfig),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderGetConfig,
+                        static_cast<uint8_t>(MsgId::kGetConfig), seq);
   w.u16(msg.request_id);
   return w.finish();
 }
@@ -1226,8 +1306,8 @@ inline size_t payload_bytes(const SaveConfig& msg) {
 inline size_t encode(const SaveConfig& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraSaveConfig, static_cast<uint8_t>(MsgId::kSaveConfig),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderSaveConfig,
+                        static_cast<uint8_t>(MsgId::kSaveConfig), seq);
   w.u16(msg.request_id);
   return w.finish();
 }
@@ -1274,7 +1354,7 @@ inline size_t payload_bytes(const ClearFaults& msg) {
 inline size_t encode(const ClearFaults& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraClearFaults,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderClearFaults,
                         static_cast<uint8_t>(MsgId::kClearFaults), seq);
   w.u16(msg.request_id);
   w.u16(msg.fault_mask);
@@ -1324,7 +1404,8 @@ inline size_t payload_bytes(const Reboot& msg) {
 inline size_t encode(const Reboot& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraReboot, static_cast<uint8_t>(MsgId::kReboot), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderReboot, static_cast<uint8_t>(MsgId::kReboot),
+                        seq);
   w.u16(msg.request_id);
   w.u16(msg.confirm);
   return w.finish();
@@ -1377,8 +1458,8 @@ inline size_t payload_bytes(const DeviceInfo& msg) {
 inline size_t encode(const DeviceInfo& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraDeviceInfo, static_cast<uint8_t>(MsgId::kDeviceInfo),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderDeviceInfo,
+                        static_cast<uint8_t>(MsgId::kDeviceInfo), seq);
   w.u16(msg.request_id);
   w.u8(msg.protocol_version);
   w.u32(msg.definition_hash);
@@ -1455,7 +1536,7 @@ inline size_t payload_bytes(const ChannelInfo& msg) {
 inline size_t encode(const ChannelInfo& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraChannelInfo,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderChannelInfo,
                         static_cast<uint8_t>(MsgId::kChannelInfo), seq);
   w.u16(msg.request_id);
   w.u8(msg.channel);
@@ -1513,8 +1594,8 @@ inline size_t payload_bytes(const RelayInfo& msg) {
 inline size_t encode(const RelayInfo& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraRelayInfo, static_cast<uint8_t>(MsgId::kRelayInfo),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderRelayInfo,
+                        static_cast<uint8_t>(MsgId::kRelayInfo), seq);
   w.u16(msg.request_id);
   w.u8(msg.relay);
   w.text(msg.name, 12);
@@ -1586,16 +1667,17 @@ inline size_t payload_bytes(const Telemetry& msg) {
 inline size_t encode(const Telemetry& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraTelemetry, static_cast<uint8_t>(MsgId::kTelemetry),
-                        seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderTelemetry,
+                        static_cast<uint8_t>(MsgId::kTelemetry), seq);
   w.u32(msg.timestamp_us);
   w.u32(msg.sample_seq);
   w.u8(msg.window_samples);
   w.u8(msg.relay_state);
   w.u16(msg.fault_flags);
   w.u8(msg.channel_mask);
-  for (uint8_t i = 0; i < 8; ++i) {
-    if ((msg.channel_mask & (1u << i)) == 0) continue;
+  uint8_t present = msg.channel_mask;
+  for (uint8_t i = 0; i < 8; ++i, present = static_cast<uint8_t>(present >> 1)) {
+    if ((present & 1u) == 0) continue;
     w.u16(static_cast<uint16_t>(msg.mean_milli[i]));
     w.u16(static_cast<uint16_t>(msg.min_milli[i]));
     w.u16(static_cast<uint16_t>(msg.max_milli[i]));
@@ -1663,7 +1745,8 @@ inline size_t payload_bytes(const Status& msg) {
 inline size_t encode(const Status& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraStatus, static_cast<uint8_t>(MsgId::kStatus), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderStatus, static_cast<uint8_t>(MsgId::kStatus),
+                        seq);
   w.u32(msg.uptime_ms);
   w.u8(static_cast<uint8_t>(msg.link_state));
   w.u16(msg.fault_flags);
@@ -1736,7 +1819,8 @@ inline size_t payload_bytes(const Fault& msg) {
 inline size_t encode(const Fault& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraFault, static_cast<uint8_t>(MsgId::kFault), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderFault, static_cast<uint8_t>(MsgId::kFault),
+                        seq);
   w.u32(msg.timestamp_us);
   w.u8(static_cast<uint8_t>(msg.kind));
   w.u8(msg.channel);
@@ -1794,7 +1878,7 @@ inline size_t payload_bytes(const Ack& msg) {
 inline size_t encode(const Ack& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraAck, static_cast<uint8_t>(MsgId::kAck), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderAck, static_cast<uint8_t>(MsgId::kAck), seq);
   w.u16(msg.request_id);
   w.u8(msg.command_id);
   return w.finish();
@@ -1842,7 +1926,7 @@ inline size_t payload_bytes(const Nak& msg) {
 inline size_t encode(const Nak& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraNak, static_cast<uint8_t>(MsgId::kNak), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderNak, static_cast<uint8_t>(MsgId::kNak), seq);
   w.u16(msg.request_id);
   w.u8(msg.command_id);
   w.u8(static_cast<uint8_t>(msg.result));
@@ -1897,7 +1981,8 @@ inline size_t payload_bytes(const Config& msg) {
 inline size_t encode(const Config& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraConfig, static_cast<uint8_t>(MsgId::kConfig), seq);
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderConfig, static_cast<uint8_t>(MsgId::kConfig),
+                        seq);
   w.u16(msg.request_id);
   w.u16(msg.rate_hz);
   w.u8(msg.averaging_samples);
@@ -1977,7 +2062,7 @@ inline size_t payload_bytes(const ChannelConfig& msg) {
 inline size_t encode(const ChannelConfig& msg, uint8_t seq, uint8_t* out, size_t capacity) {
   if (out == nullptr || invalid_field(msg) != kNoField) return 0;
   if (capacity < payload_bytes(msg) + kFrameOverheadBytes) return 0;
-  detail::FrameWriter w(out, detail::kCrcExtraChannelConfig,
+  detail::FrameWriter w(out, detail::kCrcAfterHeaderChannelConfig,
                         static_cast<uint8_t>(MsgId::kChannelConfig), seq);
   w.u16(msg.request_id);
   w.u8(msg.channel);

@@ -35,6 +35,9 @@ def _table(snapshot: dict[str, Any]) -> Any:
 
     power = snapshot["power"]
     title = f"PDMS {snapshot['port']} ({snapshot['link_state']})"
+    device = snapshot["board"]
+    if device is not None:
+        title += f"\n{device['name']} firmware {device['firmware']}, config {device['config_source']}"
     table = Table(title=title)
     for column in ("rail", "current mA", "voltage V", "power W", "energy Wh", "mean W", "flags"):
         table.add_column(column, justify="left" if column in ("rail", "flags") else "right")
@@ -68,15 +71,34 @@ def _table(snapshot: dict[str, Any]) -> Any:
     return table
 
 
+class _DefaultsWarning:
+    """After a handshake, prints on stderr (one line, not an error) that the board runs on datasheet
+    defaults, unless that warning was the last one printed: reconnecting to the same board is quiet."""
+
+    def __init__(self, board: Any) -> None:
+        self.board = board
+        self.last: str | None = None
+
+    def __call__(self) -> None:
+        warning = self.board.config_warning()
+        if warning is not None and warning != self.last:
+            print(f"pnav monitor: warning: {warning}", file=sys.stderr, flush=True)
+        self.last = warning
+
+
 def run(args: argparse.Namespace) -> int:
     from pnav.errors import PnavError
     from pnav.link.cli_support import open_board
+    from pnav.link.core import Connected
 
     if args.duration < 0:
         raise PnavError(f"--duration {args.duration} is negative", "give seconds, e.g. 1")
     if args.refresh_hz <= 0:
         raise PnavError(f"--refresh-hz {args.refresh_hz} is not positive", "give a rate such as 2")
     board = open_board(args)
+    warn = _DefaultsWarning(board)
+    warn()
+    board.listeners.append(lambda event: warn() if isinstance(event, Connected) else None)
     try:
         if args.once:
             board.run_for(args.duration)

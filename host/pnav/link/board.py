@@ -37,6 +37,11 @@ from pnav.link.transport import LinkIOError, PortError, SerialTransport, Transpo
 from pnav.power.meter import BoardSample, PowerMeter
 
 SENSOR_NAMES = {member.value: member.name.lower() for member in wire.SensorType}
+# Why a board runs on datasheet defaults (DEVICE_INFO.config_source), in the words of a warning.
+DEFAULTS_REASONS = {
+    wire.ConfigSource.DEFAULTS_EEPROM_BLANK: "its EEPROM is blank, as on a first boot",
+    wire.ConfigSource.DEFAULTS_EEPROM_INVALID: "its EEPROM image failed the version, CRC or range check",
+}
 
 
 class HashMismatchError(PnavError):
@@ -139,6 +144,38 @@ class Board:
     def info(self) -> BoardInfo | None:
         """The board's DEVICE_INFO, channel and relay tables from the last handshake."""
         return self.core.info
+
+    def device_info(self) -> dict[str, Any] | None:
+        """The board's identity from the last handshake, JSON-ready (None before the first one).
+        config_source is where the board's configuration came from at that boot (eeprom,
+        defaults_eeprom_blank, defaults_eeprom_invalid); a later SAVE_CONFIG shows at the next handshake."""
+        info = self.core.info
+        if info is None:
+            return None
+        device = info.device
+        return {
+            "name": device.board_name,
+            "firmware": f"{device.firmware_major}.{device.firmware_minor}.{device.firmware_patch}",
+            "build_id": f"{device.build_id:08x}",
+            "definition_hash": f"0x{device.definition_hash:08X}",
+            "reset_cause": int(device.reset_cause),
+            "config_source": wire.ConfigSource(device.config_source).name.lower(),
+        }
+
+    def config_warning(self) -> str | None:
+        """One line when the board runs on datasheet defaults instead of its saved calibration."""
+        info = self.core.info
+        if info is None:
+            return None
+        source = wire.ConfigSource(info.device.config_source)
+        reason = DEFAULTS_REASONS.get(source)
+        if reason is None:
+            return None
+        return (
+            f"the board on {self.port} runs on datasheet defaults, not a saved calibration "
+            f"(config_source {source.name.lower()}: {reason}); "
+            f"run `pnav calibrate --port {self.port}` with no load on the rails to zero and save it"
+        )
 
     def refusal_error(self) -> HashMismatchError:
         refusal = self.core.refusal
@@ -420,27 +457,26 @@ class Board:
                 problems.append(f"relay {relay.index}: the board reports no such relay")
             elif board_relay.name != relay.name:
                 problems.append(f"relay {relay.index}: profile {relay.name}, board {board_relay.name}")
+            elif bool(board_relay.active_low) != relay.active_low:
+                # Wiring, not configuration: a wrong active_low makes the profile read every pin inverted.
+                profile_level, board_level = (
+                    "true" if low else "false" for low in (relay.active_low, bool(board_relay.active_low))
+                )
+                problems.append(
+                    f"relay {relay.index} ({relay.name}): profile active_low {profile_level}, "
+                    f"board active_low {board_level}"
+                )
         return problems
 
     def snapshot(self) -> dict[str, Any]:
         """Everything `pnav monitor --once --json` prints."""
         now_s = self.clock.now_s()
-        info = self.core.info
         sample = self.last_sample
         status = self.core.last_status
         return {
             "port": self.port,
             "link_state": self.core.state.value,
-            "board": None
-            if info is None
-            else {
-                "name": info.device.board_name,
-                "firmware": f"{info.device.firmware_major}.{info.device.firmware_minor}."
-                f"{info.device.firmware_patch}",
-                "build_id": f"{info.device.build_id:08x}",
-                "definition_hash": f"0x{info.device.definition_hash:08X}",
-                "reset_cause": int(info.device.reset_cause),
-            },
+            "board": self.device_info(),
             "power": self.meter.snapshot(now_s).to_json(),
             "relays": self.relay_states(),
             "fault_flags": None if sample is None else sample.fault_flags,
