@@ -245,6 +245,23 @@ def test_cli_monitor_once_json_on_the_virtual_board(realtime_virtual: Any) -> No
     assert "datasheet defaults" in lines[0] and "pnav calibrate" in lines[0]
 
 
+def test_cli_relay_on_a_board_on_defaults_switches_and_warns_in_one_line(realtime_virtual: Any) -> None:
+    """GIVEN the virtual board in real time on a blank EEPROM (datasheet defaults)
+    WHEN `pnav relay --port PTY lidar off`
+    THEN the lidar relay pin goes off, the command exits 0, and stderr holds exactly one warning line
+    naming the defaults and the calibrate command."""
+    assert realtime_virtual.relay_states()["lidar"] is True
+    result = run_pnav("relay", "--port", str(realtime_virtual.link_path), "lidar", "off")
+    assert result.returncode == 0, result.stderr
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and realtime_virtual.relay_states()["lidar"]:
+        time.sleep(0.01)
+    assert realtime_virtual.relay_states()["lidar"] is False
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pnav relay: warning: "), result.stderr
+    assert "datasheet defaults" in lines[0] and "pnav calibrate" in lines[0]
+
+
 def test_cli_live_monitor_warns_once_across_a_board_reset(realtime_virtual: Any) -> None:
     """GIVEN `pnav monitor --json` streaming snapshots from a board on a blank EEPROM
     WHEN the board resets and the monitor handshakes again (the board still on defaults)

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not 16 <= args.samples <= 4096:
         raise PnavError(f"--samples {args.samples} is out of range", "use 16..4096")
-    board = open_board(args)
+    board = open_board(args, warn_defaults=False)
     try:
         board.calibrate_zero(sample_count=args.samples)
         if args.apply_profile:

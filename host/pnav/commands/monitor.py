@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         raise PnavError(f"--duration {args.duration} is negative", "give seconds, e.g. 1")
     if args.refresh_hz <= 0:
         raise PnavError(f"--refresh-hz {args.refresh_hz} is not positive", "give a rate such as 2")
-    board = open_board(args)
+    board = open_board(args, warn_defaults=False)
     warn = _DefaultsWarning(board)
     warn()
     board.listeners.append(lambda event: warn() if isinstance(event, Connected) else None)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 
@@ -18,10 +19,13 @@ def add_board_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def open_board(args: argparse.Namespace, clock: Any = None, *, wait: bool = False) -> Any:
+def open_board(
+    args: argparse.Namespace, clock: Any = None, *, wait: bool = False, warn_defaults: bool = True
+) -> Any:
     """Load the profile (errors first, before any port is touched), open the port and handshake.
     With wait, a port that cannot be opened yet and a board that does not answer yet are not errors:
-    the Board keeps trying with backoff while the caller polls it."""
+    the Board keeps trying with backoff while the caller polls it. With warn_defaults, a board that runs
+    on datasheet defaults is reported in one line on stderr (not an error)."""
     from pnav.board_profile import load_board_profile
     from pnav.clock import MonotonicClock
     from pnav.errors import PnavError
@@ -39,4 +43,7 @@ def open_board(args: argparse.Namespace, clock: Any = None, *, wait: bool = Fals
     except BaseException:
         board.close()
         raise
+    warning = board.config_warning() if warn_defaults else None
+    if warning is not None:
+        print(f"pnav {args.command}: warning: {warning}", file=sys.stderr, flush=True)
     return board
