@@ -365,8 +365,8 @@ struct HeaderCrc {
 };
 
 // Encodes COBS in place on the fly while computing the CRC, in one pass; frames are shorter than 254
-// bytes, so the only code bytes are the leading one and those that replace zeros, and 8-bit positions
-// suffice (cheaper than size_t on the AVR).
+// bytes, so the only code bytes are the leading one and those that replace zeros. Write pointers, not
+// indices: the AVR stores through a post-incremented pointer in one instruction.
 class FrameWriter {
  public:
   FrameWriter(uint8_t* out, uint8_t crc_extra, uint8_t msg_id, uint8_t seq)
@@ -374,7 +374,7 @@ class FrameWriter {
   // The generated encoders start from the per-message constant kCrcAfterHeader<Message>, so only seq
   // and the payload are summed at run time.
   FrameWriter(uint8_t* out, HeaderCrc after_header, uint8_t msg_id, uint8_t seq)
-      : out_(out), pos_(1), code_pos_(0), code_(1), crc_(after_header.value) {
+      : out_(out), next_(out + 1), code_at_(out), code_(1), crc_(after_header.value) {
     raw(kProtocolVersion);
     raw(msg_id);
     u8(seq);
@@ -400,9 +400,9 @@ class FrameWriter {
     const uint16_t crc = crc_;  // big-endian, so the CRC over the whole frame is 0
     raw(static_cast<uint8_t>(crc >> 8));
     raw(static_cast<uint8_t>(crc & 0xFFu));
-    out_[code_pos_] = code_;
-    out_[pos_++] = 0;
-    return pos_;
+    *code_at_ = code_;
+    *next_++ = 0;
+    return static_cast<size_t>(next_ - out_);
   }
 
  private:
@@ -412,17 +412,17 @@ class FrameWriter {
   }
   void raw(uint8_t b) {
     if (b == 0) {
-      out_[code_pos_] = code_;
-      code_pos_ = pos_++;
+      *code_at_ = code_;
+      code_at_ = next_++;
       code_ = 1;
     } else {
-      out_[pos_++] = b;
+      *next_++ = b;
       ++code_;
     }
   }
   uint8_t* out_;
-  uint8_t pos_;
-  uint8_t code_pos_;
+  uint8_t* next_;     // where the next byte goes
+  uint8_t* code_at_;  // the open block's code byte
   uint8_t code_;
   uint16_t crc_;
 };

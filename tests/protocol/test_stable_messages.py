@@ -217,8 +217,8 @@ def test_a_stable_message_of_another_version_is_a_version_mismatch_not_a_crc_err
     [
         (
             (
-                '  { name = "config_source", type = "ConfigSource", doc = "Since boot; a successful SAVE_CONFIG '
-                'makes it eeprom." },\n',
+                '  { name = "config_source", type = "ConfigSource", '
+                'doc = "Since boot; a successful SAVE_CONFIG makes it eeprom." },\n',
                 "",
             ),
             ["DEVICE_INFO fields", "DEVICE_INFO CRC_EXTRA is 0x"],
@@ -228,7 +228,10 @@ def test_a_stable_message_of_another_version_is_a_version_mismatch_not_a_crc_err
             ["ResultCode.hash_mismatch is 10, was 7"],
         ),
         (
-            ('{ name = "relay_count", type = "u8", min = 0, max = 8 }', '{ name = "relay_count", type = "u8" }'),
+            (
+                '{ name = "relay_count", type = "u8", min = 0, max = 8 }',
+                '{ name = "relay_count", type = "u8" }',
+            ),
             ["DEVICE_INFO fields"],
         ),
     ],
