@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from pnav.profile import Profile, load_profile
-from pnav_sim.world.layouts import Layout, box_walls, from_rects
+from pnav_sim.world.layouts import MAPS_DIR, Layout, box_walls, from_rects
 
-TEST_MAP_YAML = Path(__file__).resolve().parent.parent / "data" / "maps" / "turtlebot3_world" / "map.yaml"
+# The real TurtleBot3 map as the package ships it (ROBOTIS, Apache-2.0; attribution in maps/SOURCE.md).
+TEST_MAP_YAML = MAPS_DIR / "turtlebot3_world.yaml"
+TEST_MAP_PGM = MAPS_DIR / "turtlebot3_world.pgm"
 
 
 @pytest.fixture

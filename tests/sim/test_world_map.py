@@ -14,7 +14,7 @@ from pnav_sim.world import World
 from pnav_sim.world.layouts import BUILTIN, from_map, load_layout
 from pnav_sim.world.mapfile import MapError, grid_rectangles, load_ros_map, rasterise, wall_segments
 
-from .conftest import TEST_MAP_YAML
+from .conftest import TEST_MAP_PGM, TEST_MAP_YAML
 
 
 def test_turtlebot3_map_loads_with_its_geometry() -> None:
@@ -26,7 +26,7 @@ def test_turtlebot3_map_loads_with_its_geometry() -> None:
     assert (grid.origin_x_m, grid.origin_y_m) == (-10.0, -10.0)
     from PIL import Image
 
-    pixels = np.asarray(Image.open(TEST_MAP_YAML.parent / "map.pgm"))
+    pixels = np.asarray(Image.open(TEST_MAP_PGM))
     assert grid.occupied.sum() == (pixels == 0).sum()
     # The image's top row is the grid's last row.
     assert np.array_equal(grid.occupied[::-1], pixels == 0)
@@ -107,7 +107,7 @@ def test_unknown_world_names_the_choices() -> None:
 
 def test_bad_map_files_give_one_line_errors(tmp_path: Path) -> None:
     """GIVEN map.yaml files broken in different ways WHEN loaded THEN a MapError names the problem."""
-    (tmp_path / "map.pgm").write_bytes((TEST_MAP_YAML.parent / "map.pgm").read_bytes())
+    (tmp_path / "map.pgm").write_bytes((TEST_MAP_PGM).read_bytes())
     cases = {
         "image: map.pgm\norigin: [0, 0, 0]\n": "resolution",
         "image: map.pgm\nresolution: -1\norigin: [0, 0, 0]\n": "not positive",
@@ -126,22 +126,23 @@ def test_bad_map_files_give_one_line_errors(tmp_path: Path) -> None:
         load_ros_map(tmp_path / "missing.yaml")
 
 
-def test_a_directory_means_its_map_yaml() -> None:
-    """GIVEN the map's folder WHEN loaded THEN its map.yaml is used and the layout is named after it."""
-    layout = from_map(TEST_MAP_YAML.parent)
+def test_a_directory_means_its_map_yaml(tmp_path: Path) -> None:
+    """GIVEN a folder laid out as ROS map_server writes it (map.yaml + map.pgm, the real TurtleBot3 map)
+    WHEN the folder is loaded THEN its map.yaml is used, the layout is named after the folder, and the grid
+    equals the one loaded from the shipped file."""
+    folder = tmp_path / "turtlebot3_world"
+    folder.mkdir()
+    (folder / "map.pgm").write_bytes(TEST_MAP_PGM.read_bytes())
+    (folder / "map.yaml").write_text(TEST_MAP_YAML.read_text().replace("turtlebot3_world.pgm", "map.pgm"))
+    layout = from_map(folder)
     assert layout.grid.occupied.shape == (384, 384)
     assert layout.name == "turtlebot3_world"
     assert math.isfinite(layout.start_pose[0])
+    assert np.array_equal(layout.grid.occupied, load_ros_map(TEST_MAP_YAML).occupied)
 
 
-def test_the_shipped_map_is_the_attributed_copy() -> None:
-    """GIVEN the map shipped in the package and the test copy WHEN compared THEN the images are identical,
-    both carry the ROBOTIS attribution, and both load to the same grid."""
-    from pnav_sim.world.layouts import MAPS_DIR
-
-    shipped = MAPS_DIR / "turtlebot3_world.yaml"
-    assert (MAPS_DIR / "turtlebot3_world.pgm").read_bytes() == (TEST_MAP_YAML.parent / "map.pgm").read_bytes()
-    for source in (MAPS_DIR / "SOURCE.md", TEST_MAP_YAML.parent / "SOURCE.md"):
-        text = source.read_text()
-        assert "ROBOTIS" in text and "Apache-2.0" in text
-    assert np.array_equal(load_ros_map(shipped).occupied, load_ros_map(TEST_MAP_YAML).occupied)
+def test_the_shipped_map_carries_its_attribution() -> None:
+    """GIVEN the map shipped in the package WHEN its SOURCE.md is read THEN it names ROBOTIS, the license
+    and the upstream path, as the Apache-2.0 license asks of a copy."""
+    text = (TEST_MAP_YAML.parent / "SOURCE.md").read_text()
+    assert "ROBOTIS" in text and "Apache-2.0" in text and "turtlebot3" in text
