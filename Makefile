@@ -14,7 +14,7 @@ SYSTEM_PYTHON ?= /usr/bin/python3
 APT_PACKAGES := build-essential cmake ninja-build pkg-config googletest libgtest-dev \
 	python3-venv python3-dev clang-format \
 	gcc-avr binutils-avr avr-libc arduino-core-avr avrdude \
-	simavr libsimavr-dev libsimavrparts1 libelf-dev socat systemd
+	simavr libsimavr-dev libsimavrparts1 libelf-dev systemd
 
 PY_DIRS := $(wildcard host sim hil tests protocol)
 SETUP_STAMP := $(BUILD)/.setup-apt
