@@ -44,7 +44,7 @@ $(SETUP_STAMP): Makefile
 	else echo "setup: Debian packages present"; fi
 	@mkdir -p $(BUILD) && touch $@
 
-$(VENV_STAMP): pyproject.toml $(SETUP_STAMP)
+$(VENV_STAMP): pyproject.toml | $(SETUP_STAMP)
 	@test -x $(PY) || $(SYSTEM_PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[sim,dev]'
@@ -75,6 +75,25 @@ test: setup test-prereqs test-native test-python lint
 
 bench: setup bench-prereqs
 	PNAV_BUILD_DIR=$(abspath $(BUILD)) $(PY) tests/bench/run.py --out $(BUILD)/bench
+
+# A preview of the main job while the pNav agent is being built: the real firmware in simavr with rail
+# currents on it, read by the host agent's monitor; and a waypoint loop of the virtual robot with
+# localization and the virtual Jetson, recorded for rerun. The comparison table arrives with the agent.
+DEMO_DIR := $(BUILD)/demo
+demo: setup firmware hil
+	@mkdir -p $(DEMO_DIR)
+	@echo "demo: the real PDMS firmware in simavr; rails: motors 1.0 A at 24 V, AGX 1.8 A at 19.5 V and USB hub"
+	@echo "      1.0 A at 5 V, both fed by the 12 V input through converters (3.7 A)"
+	@$(PY) -m pnav board --realtime --link $(DEMO_DIR)/pdms --rail motor_24v=1.0 --rail compute_19v5=1.8 \
+	  --rail hub_5v=1.0 --rail input_12v=3.7 \
+	  > $(DEMO_DIR)/board.json & board=$$!; \
+	trap 'kill $$board 2>/dev/null; wait $$board 2>/dev/null' EXIT; \
+	for i in $$(seq 50); do [ -e $(DEMO_DIR)/pdms ] && break; sleep 0.1; done; \
+	$(PY) -m pnav monitor --port $(DEMO_DIR)/pdms --once --duration 1
+	@echo "demo: the virtual TurtleBot Waffle drives a loop of the TurtleBot3 world (60 simulated seconds)"
+	$(PY) -m pnav sim run --world turtlebot3 --seconds 60 --record $(DEMO_DIR)/run.rrd --json > $(DEMO_DIR)/run.json
+	@$(PY) -c "import json; d = json.load(open('$(DEMO_DIR)/run.json')); print(json.dumps(d, indent=1)[:1500])"
+	@echo "demo: recording $(DEMO_DIR)/run.rrd (open it with: .venv/bin/rerun $(DEMO_DIR)/run.rrd)"
 
 clean:
 	rm -rf $(BUILD)
