@@ -8,9 +8,7 @@ bits (simavr alone: 11), so serial-bound figures are the hardware's.
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,13 +22,9 @@ POLL = "pdms::Board::poll()"  # one main-loop iteration: its entries against the
 
 
 def _runner() -> ModuleType:
-    path = REPO_ROOT / "tests" / "firmware" / "board_run.py"
-    spec = importlib.util.spec_from_file_location("pdms_board_run", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    from run import load_module  # tests/bench/run.py: the runner puts this folder on sys.path
+
+    return load_module(REPO_ROOT / "tests" / "firmware" / "board_run.py")  # type: ignore[no-any-return]
 
 
 def _build_500k(out: Path) -> Path:
