@@ -16,6 +16,7 @@ import random
 import re
 import subprocess
 from pathlib import Path
+from typing import Any
 
 from pnav.protocol import (
     DEFINITION_HASH,
@@ -166,22 +167,28 @@ def test_heartbeat_silence_puts_the_relays_in_their_safe_state(run_board, new_sc
     assert FaultKind.HEARTBEAT_LOST in [f.kind for f in run.messages(Fault)]
 
 
-def test_calibration_saved_to_eeprom_survives_a_restart(run_board, new_script, tmp_path: Path) -> None:
-    """GIVEN a calibration saved with SAVE_CONFIG into an EEPROM file WHEN a new simulation boots from that
-    file THEN there is no EEPROM fault and GET_CONFIG returns the saved zero and gain."""
-    eeprom = tmp_path / "eeprom.bin"
-    first = new_script().at(5, hello(1))
-    first.at(
+def save_calibration(run_board: Any, new_script: Any, eeprom: Path) -> None:
+    """Boots a board on `eeprom`, sets channel 2's zero to 8300/16 counts and gain to 1.015, and saves it
+    with SAVE_CONFIG (its ACK asserted)."""
+    script = new_script().at(5, hello(1))
+    script.at(
         20,
         SetCalibration(
             request_id=2, channel=2, sensor=SensorType.ACS712_05B, zero_counts_x16=8300, gain_ppm=1_015_000
         ),
     )
-    first.at(25, SaveConfig(request_id=3))
+    script.at(25, SaveConfig(request_id=3))
     for ms in range(100, 2000, 100):
-        first.at(ms, Heartbeat(host_uptime_ms=ms))
-    saved = run_board(2000, first, eeprom=eeprom)
+        script.at(ms, Heartbeat(host_uptime_ms=ms))
+    saved = run_board(2000, script, eeprom=eeprom)
     assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
+
+
+def test_calibration_saved_to_eeprom_survives_a_restart(run_board, new_script, tmp_path: Path) -> None:
+    """GIVEN a calibration saved with SAVE_CONFIG into an EEPROM file WHEN a new simulation boots from that
+    file THEN there is no EEPROM fault and GET_CONFIG returns the saved zero and gain."""
+    eeprom = tmp_path / "eeprom.bin"
+    save_calibration(run_board, new_script, eeprom)
 
     second = new_script().at(5, hello(1)).at(20, GetConfig(request_id=2))
     restarted = run_board(40, second, eeprom=eeprom)
@@ -264,18 +271,7 @@ def test_a_corrupted_eeprom_falls_back_to_defaults_and_says_so(run_board, new_sc
     boots from it THEN DEVICE_INFO (at boot and on HELLO) says defaults_eeprom_invalid, a FAULT
     eeprom_invalid is sent, and GET_CONFIG shows the datasheet default zero (512 x 16) for channel 2."""
     eeprom = tmp_path / "eeprom.bin"
-    first = new_script().at(5, hello(1))
-    first.at(
-        20,
-        SetCalibration(
-            request_id=2, channel=2, sensor=SensorType.ACS712_05B, zero_counts_x16=8300, gain_ppm=1_015_000
-        ),
-    )
-    first.at(25, SaveConfig(request_id=3))
-    for ms in range(100, 2000, 100):
-        first.at(ms, Heartbeat(host_uptime_ms=ms))
-    saved = run_board(2000, first, eeprom=eeprom)
-    assert any(a.request_id == 3 for a in saved.messages(Ack)), saved.messages(Nak)
+    save_calibration(run_board, new_script, eeprom)
     image = bytearray(eeprom.read_bytes())
     assert len(image) == 4096 and image[8] != 0xFF
     image[8] ^= 0x40
