@@ -162,20 +162,27 @@ def test_reconnect_after_board_reset(virtual: Any, profile: BoardProfile) -> Non
         assert 45 <= board.meter.samples - before <= 55
 
 
-def test_other_definition_hash_is_refused(virtual: Any, profile: BoardProfile, monkeypatch: Any) -> None:
-    """GIVEN a host built from another protocol definition (its hash differs from the firmware's)
-    WHEN it connects (the board boots meanwhile, so its boot DEVICE_INFO tells its hash)
-    THEN the real firmware refuses it and the error prints both hashes and the fix."""
-    monkeypatch.setattr(wire, "DEFINITION_HASH", wire.DEFINITION_HASH ^ 0x00FF00FF)
+def connect_with_hash(
+    virtual: Any, profile: BoardProfile, monkeypatch: Any, host_hash: int
+) -> tuple[Board, str]:
+    """Connects a host whose definition hash is host_hash; returns the board and the refusal's message."""
+    monkeypatch.setattr(wire, "DEFINITION_HASH", host_hash)
     clock = LockStepClock(virtual)
     board = Board(str(virtual.link_path), profile, clock)
     clock.attach(board)
     with board, pytest.raises(HashMismatchError) as caught:
         board.connect(timeout_s=5.0)
-    message = str(caught.value)
-    assert (
-        f"0x{wire.DEFINITION_HASH ^ 0x00FF00FF:08X}" in message and f"0x{wire.DEFINITION_HASH:08X}" in message
-    )
+    return board, str(caught.value)
+
+
+def test_other_definition_hash_is_refused(virtual: Any, profile: BoardProfile, monkeypatch: Any) -> None:
+    """GIVEN a host built from another protocol definition (its hash differs from the firmware's)
+    WHEN it connects (the board boots meanwhile, so its boot DEVICE_INFO tells its hash)
+    THEN the real firmware refuses it and the error prints both hashes and the fix."""
+    board_hash = wire.DEFINITION_HASH
+    host_hash = board_hash ^ 0x00FF00FF
+    board, message = connect_with_hash(virtual, profile, monkeypatch, host_hash)
+    assert f"0x{host_hash:08X}" in message and f"0x{board_hash:08X}" in message
     assert board.core.state is LinkState.REFUSED and "flash" in message
 
 
@@ -404,13 +411,7 @@ def test_other_hash_without_a_boot_announcement_names_both_hashes(
     board_hash = wire.DEFINITION_HASH
     connected_board(virtual, profile).close()
     host_hash = board_hash ^ 0x00FF00FF
-    monkeypatch.setattr(wire, "DEFINITION_HASH", host_hash)
-    clock = LockStepClock(virtual)
-    board = Board(str(virtual.link_path), profile, clock)
-    clock.attach(board)
-    with board, pytest.raises(HashMismatchError) as caught:
-        board.connect(timeout_s=5.0)
-    message = str(caught.value)
+    _, message = connect_with_hash(virtual, profile, monkeypatch, host_hash)
     assert f"board hash 0x{board_hash:08X}" in message and f"host hash 0x{host_hash:08X}" in message
     assert "\n" not in message and "flash" in message
 
