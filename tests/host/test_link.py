@@ -282,6 +282,8 @@ def test_port_held_by_another_process(fake: FakeBoard) -> None:
 def test_permission_denied(fake: FakeBoard) -> None:
     """GIVEN a port the user may not open (pnav run as `nobody`, the pty owned by root, mode 0600)
     WHEN `pnav monitor` opens it THEN exit 2 with one line naming the group fix."""
+    if os.geteuid() != 0:
+        pytest.skip("needs root to run pnav as another user (setpriv); CI runs as root")
     device = os.path.realpath(fake.link)
     os.chmod(device, 0o600)
     result = subprocess.run(
