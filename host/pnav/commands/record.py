@@ -11,11 +11,12 @@ delays a heartbeat (record())."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 
@@ -60,7 +61,6 @@ def register(subparsers: Any) -> None:
 
 
 def bag_path(args: argparse.Namespace) -> Any:
-    from datetime import datetime, timezone
     from pathlib import Path
 
     from pnav.errors import PnavError
@@ -70,10 +70,18 @@ def bag_path(args: argparse.Namespace) -> Any:
         if out.exists():
             raise PnavError(f"{out} exists already", "give a new folder name for the bag")
         return out
-    folder = Path(args.out_dir)
+    return new_bag_path(Path(args.out_dir), "pdms", "--out-dir")
+
+
+def new_bag_path(folder: Any, prefix: str, option: str) -> Any:
+    """A new bag folder in `folder`, named PREFIX-YYYYmmdd-HHMMSS (UTC) after now (-1, -2 ... if taken)."""
+    from datetime import datetime, timezone
+
+    from pnav.errors import PnavError
+
     if not folder.is_dir():
-        raise PnavError(f"--out-dir {folder} is not a folder", "create it first (the unit's StateDirectory)")
-    stem = "pdms-" + datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+        raise PnavError(f"{option} {folder} is not a folder", "create it first (the unit's StateDirectory)")
+    stem = f"{prefix}-" + datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
     out = folder / stem
     suffix = 1
     while out.exists():
@@ -98,16 +106,24 @@ def run(args: argparse.Namespace) -> int:
         raise PnavError(f"--duration {args.duration} is negative", "give seconds, or 0 for no limit")
     profile = load_board_profile(args.profile)
     out = bag_path(args)
-    stop_requested = False
+    # The loop finishes the record it is writing, then closes the files.
+    with stop_on_signals() as stopped:
+        return _record(args, profile, out, stopped)
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[Callable[[], bool]]:
+    """SIGINT and SIGTERM only raise a flag, which the loop looks at (then it ends cleanly); the previous
+    handlers come back at the end of the block. Yields `stopped()`."""
+    requested = False
 
     def stop(signum: int, frame: Any) -> None:
-        # Only a flag: the loop finishes the record it is writing, then closes the files.
-        nonlocal stop_requested
-        stop_requested = True
+        nonlocal requested
+        requested = True
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        return _record(args, profile, out, lambda: stop_requested)
+        yield lambda: requested
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -211,55 +227,21 @@ def record(
     writes them, so a disk that stalls never delays a heartbeat. Windows in which the board completed no
     conversion (window_samples 0) are not power samples: they are counted (empty_windows) and only a
     relay change they carry is recorded."""
-    from pnav.link.core import Connected, FaultReceived, LinkLost, TelemetryReceived
     from pnav.link.runner import DEFAULT_QUEUE_ITEMS, DropQueue, LinkThread
-    from pnav.recording import FaultRecord
+    from pnav.recording.board_records import BoardRecords
 
     records: DropQueue[tuple[Any, ...]] = DropQueue(queue_items or DEFAULT_QUEUE_ITEMS)
-    relay_state: list[int | None] = [None]
-    received = [0]  # windows with a measurement the link handed over (written + dropped)
+    feed = BoardRecords(board, time.time_ns, link_log=log is not None)
 
     def on_event(event: Any) -> None:  # in the link thread: never blocks
-        stamp_ns = time.time_ns()
-        if isinstance(event, TelemetryReceived):
-            sample = event.sample
-            if not sample.is_empty:
-                received[0] += 1
-                snapshot = board.meter.snapshot(board.clock.now_s(), with_stats=False)
-                records.put(("power", stamp_ns, sample, snapshot))
-            elif sample.relay_state != relay_state[0]:
-                records.put(("relays", stamp_ns, sample.relay_state))
-            relay_state[0] = sample.relay_state
-        elif isinstance(event, FaultReceived):
-            fault = event.fault
-            record = FaultRecord(
-                event.device_timestamp_us,
-                fault.kind.name.lower(),
-                fault.channel,
-                fault.value_milli,
-                fault.relay_state,
-                int(fault.fault_flags),
-            )
-            records.put(("fault", stamp_ns, record))
-        elif log is not None and isinstance(event, Connected):
-            records.put(("log", f"connected to board {event.info.device.board_name!r} on {board.port}"))
-        elif log is not None and isinstance(event, LinkLost):
-            records.put(("log", f"link lost: {event.reason}"))
-
-    windows = 0
+        item = feed.on_event(event)
+        if item is not None:
+            records.put(item)
 
     def write(item: tuple[Any, ...]) -> None:
-        nonlocal windows
-        kind = item[0]
-        if kind == "power":
-            recorder.power(item[1], item[2], item[3])
-            windows += 1
-        elif kind == "relays":
-            recorder.relays(item[1], item[2])
-        elif kind == "fault":
-            recorder.fault(item[1], item[2])
-        elif log is not None:
-            log(item[1])
+        text = feed.write(recorder, item)
+        if text is not None and log is not None:
+            log(text)
 
     board.listeners.append(on_event)
     link = LinkThread(board).start()
@@ -308,8 +290,8 @@ def record(
                 board.listeners.remove(on_event)
     link.check()
     return {
-        "telemetry_windows": windows,
-        "telemetry_received": received[0],
+        "telemetry_windows": feed.windows,
+        "telemetry_received": feed.received,
         "empty_windows": board.meter.empty_windows,
         "records_dropped": records.dropped,
         **board.core.link_counters(),
@@ -317,14 +299,6 @@ def record(
 
 
 def _jetson_source(name: str) -> Any:
-    from pnav.errors import PnavError
-    from pnav.jetson.sources import create_source, detect_sources
+    from pnav.jetson.sources import source_from_spec
 
-    if name == "none":
-        return None
-    if name == "auto":
-        found = detect_sources()
-        if not found:
-            raise PnavError("no Jetson power source on this machine", "use --jetson none off a Jetson")
-        name = found[0]
-    return create_source(name)
+    return source_from_spec(name)
