@@ -1,3 +1,5 @@
-"""The agent on a live ROS robot: `ros2` (Nav2, over DDS with the cyclonedds package, no ROS 2 installation)
-and `ros1` (rospy). Each generation is a RobotInputs source of the agent and a publisher of its monitors and
-decisions; importing this package imports neither middleware."""
+"""pnav on a live ROS robot: the agent's inputs from the navigation stack and its outputs as the stack's own
+parameters, for both generations (pnav.ros.ros1: rospy from Debian; pnav.ros.ros2: DDS). docs/ros.md.
+
+Nothing here imports a ROS client library at import time: the host works where neither is installed.
+"""
