@@ -6,9 +6,9 @@ built on pnav.ros.ros2.robot, which publishes with Nav2's QoS and serves Nav2's 
 It publishes the map once (transient local), then at 20 Hz odometry, at 10 Hz a scan, particles and both
 plans, with header stamps from this machine's clock (ROS time). It serves /amcl, /controller_server and
 /detector. Lines on stdout (JSON): {"ready": true} once it runs, {"set": [node, name, value]} for each
-parameter taken. Commands on stdin, one per line: `future` (the next scan is stamped 5 s ahead), `late`
-(the next scan is stamped 1 s before the last one stamped right), `silent` (the parameter services stop
-answering), `quit`.
+parameter taken, {"initialpose": [x, y, frame, var x, var yaw]} for each /initialpose. Commands on stdin,
+one per line: `future` (the next scan is stamped 5 s ahead), `late` (the next scan is stamped 1 s before
+the last one stamped right), `silent` (the parameter services stop answering), `quit`.
 """
 
 from __future__ import annotations
@@ -97,6 +97,9 @@ def main() -> int:
                 robot.publish_plan(Plan(now, "local", path_x[:5], np.zeros(5)))
                 robot.publish_camera_frame(now)
             robot.service()
+            for pose in robot.take_initial_poses():
+                position, covariance = pose.pose.pose.position, pose.pose.covariance
+                say(initialpose=[position.x, position.y, pose.header.frame_id, covariance[0], covariance[35]])
             time.sleep(0.005)
     finally:
         robot.close()

@@ -110,7 +110,8 @@ def test_the_robots_inputs_arrive_typed_and_stamped(peer: Nav2Peer, inputs: Ros2
 def test_settings_reach_nav2_as_its_parameters(peer: Nav2Peer, inputs: Ros2Inputs) -> None:
     """GIVEN the robot's amcl, controller_server and detector WHEN the agent applies settings THEN each
     node takes its parameter with the type Nav2 declares (integers; controller_frequency a double), the
-    source reports each as set, and apply() says True only once all were confirmed."""
+    source reports each as set, apply() says True only once all were confirmed, and amcl (whose filter a
+    max_particles change re-creates) is sent the last particles' estimate on /initialpose."""
     settings = NavigationSettings(
         max_particles=700, amcl_beams=30, yolo_wait_ms=150, controller_frequency_hz=10
     )
@@ -130,6 +131,12 @@ def test_settings_reach_nav2_as_its_parameters(peer: Nav2Peer, inputs: Ros2Input
     ]
     assert isinstance(taken[[t[1] for t in taken].index("controller_frequency")][2], float)
     assert {report.outcome for report in inputs.reports} == {Outcome.SET}
+    # Nav2's amcl re-creates its filter on a max_particles change: the last estimate went to /initialpose.
+    pose = peer.expect(lambda line: "initialpose" in line, WAIT_S)
+    assert pose is not None and inputs.initial_poses_sent == 1
+    x, y, frame, variance_x, variance_yaw = pose["initialpose"]
+    assert x > 0.0 and abs(y) < 0.05  # the robot drives along x at 0.2 m/s, its particles around it
+    assert frame == "map" and 0.0 < variance_x < 0.01 and 0.0 < variance_yaw < 0.01
 
 
 def test_a_silent_parameter_service_is_reported_and_never_assumed_set(

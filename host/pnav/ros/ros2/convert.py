@@ -13,6 +13,7 @@ and plans in `map`; /tf carries map -> odom (AMCL) and odom -> base_link (odomet
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 from dataclasses import dataclass
@@ -234,6 +235,32 @@ def pose_array_bytes(cloud: ParticleCloud, frame_id: str = "map") -> bytes:
     records["px"], records["py"] = cloud.x_m, cloud.y_m
     records["qz"], records["qw"] = np.sin(cloud.yaw_rad / 2.0), np.cos(cloud.yaw_rad / 2.0)
     return _encode_records(header(cloud.stamp_s, frame_id), records)
+
+
+def initial_pose_msg(
+    cloud: ParticleCloud, stamp: float, frame_id: str = "map"
+) -> msgs.PoseWithCovarianceStamped | None:
+    """The cloud's (weighted) mean pose and covariance as AMCL's /initialpose takes them: x, y and the
+    circular mean heading; covariance rows x, y, z, roll, pitch, yaw (None for an empty cloud)."""
+    count = len(cloud.x_m)
+    if count == 0:
+        return None
+    weights = np.ones(count) if cloud.weights is None else np.asarray(cloud.weights, dtype=np.float64)
+    if weights.shape != (count,) or not np.isfinite(weights).all() or weights.sum() <= 0.0:
+        weights = np.ones(count)
+    weights = weights / weights.sum()
+    x_m, y_m, yaw = (np.asarray(values, dtype=np.float64) for values in (cloud.x_m, cloud.y_m, cloud.yaw_rad))
+    mean_x, mean_y = float(weights @ x_m), float(weights @ y_m)
+    mean_yaw = math.atan2(float(weights @ np.sin(yaw)), float(weights @ np.cos(yaw)))
+    dx, dy = x_m - mean_x, y_m - mean_y
+    dyaw = np.arctan2(np.sin(yaw - mean_yaw), np.cos(yaw - mean_yaw))
+    covariance = [0.0] * 36
+    for (row, a), (column, b) in itertools.product(((0, dx), (1, dy), (5, dyaw)), repeat=2):
+        covariance[6 * row + column] = float(weights @ (a * b))
+    return msgs.PoseWithCovarianceStamped(
+        header=header(stamp, frame_id),
+        pose=msgs.PoseWithCovariance(pose=pose_msg(Pose2D(mean_x, mean_y, mean_yaw)), covariance=covariance),
+    )
 
 
 # typed -> ROS (the robot's side) -----------------------------------------------------------------------

@@ -20,7 +20,9 @@ Settings (apply): amcl `max_particles` and `max_beams` (integers), controller_se
 `controller_frequency` (a double in Nav2), the detector's wait (`detector`, `detector_parameter`; an
 integer in ms) through each node's SetParameters service; apply() returns True once every node confirmed
 the values it was given, and the reports (set, refused, unanswered, unavailable) go to `reports`, the log
-and /diagnostics.
+and /diagnostics. Nav2's amcl re-creates its particle filter when max_particles changes, around the pose
+it was activated at: after each confirmed change the source sends amcl its last particles' mean and
+covariance on /initialpose, so localization carries on where it was.
 
 Faults: a topic the robot publishes with another type than the agent reads is a one-line PnavError naming
 the topic and both types (unless a writer of the right type is also there: then a warning); a publisher
@@ -52,7 +54,11 @@ LOG = logging.getLogger("pnav.ros2")
 PROFILE_TABLE = "ros2"
 DEFAULT_FUTURE_TOLERANCE_S = 0.05
 DEFAULT_MAX_AGE_S = 10.0
-TAKE_LIMIT = 512  # samples taken per topic and poll (the readers' depths are far smaller)
+TAKE_LIMIT = 512
+AMCL_REINITIALIZES = (
+    "max_particles",
+    "min_particles",
+)  # nav2_amcl: reinit_pf  # samples taken per topic and poll (the readers' depths are far smaller)
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,10 @@ class Ros2Settings:
     controller: str = "/controller_server"
     detector: str = "/detector"
     detector_parameter: str = "yolo_wait_ms"
+    # Nav2's amcl re-creates its particle filter around the pose it was activated at when max_particles or
+    # min_particles change: after each confirmed change the last particles' estimate goes to this topic, as
+    # RViz's "2D Pose Estimate" would send it. "" to leave amcl alone.
+    initialpose: str = "/initialpose"
     outputs: bool = True  # publish the agent's monitors and decisions (pnav.ros.ros2.outputs)
     ns: str = ""  # a namespace in front of the published topics (ns=/robot1: /robot1/fov_overlap)
     parameter_timeout_s: float = 1.0
@@ -184,6 +194,9 @@ class Ros2Inputs(RobotInputs):
         self._wanted: dict[str, dict[str, Any]] = {}
         self._type_errors: set[tuple[str, str]] = set()
         self._now_s = -math.inf  # the last poll's time: the parameter clients run on the agent's clock
+        self._last_cloud: Any = None
+        self._initial_pose: Any = None
+        self.initial_poses_sent = 0
 
     # ---------------------------------------------------------------------------------- open
 
@@ -235,6 +248,10 @@ class Ros2Inputs(RobotInputs):
                     self._clients[key] = SetParametersClient(
                         self.participant, node, timeout_s=settings.parameter_timeout_s
                     )
+            if settings.initialpose and "amcl" in self._clients:
+                self._initial_pose = self.participant.writer(
+                    dds.topic_name(settings.initialpose), msgs.PoseWithCovarianceStamped, dds.DEFAULT
+                )
             if settings.outputs:
                 from pnav.ros.ros2.outputs import Ros2Outputs
 
@@ -301,8 +318,11 @@ class Ros2Inputs(RobotInputs):
             if stamp is None:
                 return []
             if role == "particle_cloud":
-                return [convert.particle_cloud_input(raw.data, stamp)]
-            return [convert.pose_array_input(raw.data, stamp)]
+                cloud = convert.particle_cloud_input(raw.data, stamp)
+            else:
+                cloud = convert.pose_array_input(raw.data, stamp)
+            self._last_cloud = cloud
+            return [cloud]
         message = reader.decode(raw.data)
         if role == "tf":
             for transform in message.transforms:
@@ -416,14 +436,34 @@ class Ros2Inputs(RobotInputs):
     def _report(self, reports: list[Any]) -> None:
         from pnav.ros.ros2.parameters import Outcome
 
+        reinitialized = False
         for report in reports:
             self.reports.append(report)
             if report.outcome is Outcome.SET:
                 LOG.info("%s", report.line())
+                amcl = self._clients.get("amcl")
+                if amcl is not None and report.node == amcl.node and report.name in AMCL_REINITIALIZES:
+                    reinitialized = True
             else:
                 self._warn(report.line())
+        if reinitialized:
+            self._send_initial_pose()
         if reports and self.outputs is not None:
             self.outputs.parameters(self.ros_time(), self.parameter_statuses())
+
+    def _send_initial_pose(self) -> None:
+        from pnav.ros.ros2 import convert
+
+        if self._initial_pose is None or self._last_cloud is None:
+            return
+        message = convert.initial_pose_msg(self._last_cloud, self.ros_time())
+        if message is not None:
+            self._initial_pose.write(message)
+            self.initial_poses_sent += 1
+            LOG.info(
+                "amcl's particle filter was re-created: its last estimate sent to %s",
+                self.settings.initialpose,
+            )
 
     # ---------------------------------------------------------------------------------- messages
 
@@ -446,6 +486,9 @@ class Ros2Inputs(RobotInputs):
         if self.outputs is not None:
             self.outputs.close()
             self.outputs = None
+        if self._initial_pose is not None:
+            self._initial_pose.close()
+            self._initial_pose = None
         if self.participant is not None:
             self.participant.close()
             self.participant = None

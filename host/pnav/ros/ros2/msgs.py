@@ -148,6 +148,12 @@ class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWith
 
 
 @dataclass
+class PoseWithCovarianceStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovarianceStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+
+
+@dataclass
 class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
     linear: Vector3 = field(default_factory=Vector3)
     angular: Vector3 = field(default_factory=Vector3)
@@ -427,6 +433,7 @@ MESSAGE_TYPES: tuple[type[IdlStruct], ...] = (
     PoseStamped,
     PoseArray,
     PoseWithCovariance,
+    PoseWithCovarianceStamped,
     Twist,
     TwistStamped,
     TwistWithCovariance,

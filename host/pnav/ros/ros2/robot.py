@@ -4,11 +4,12 @@
 It publishes with Nav2's own QoS (pnav.ros.ros2.dds.NAV2_TOPICS) the scan (frame `base_scan`), odometry
 (`odom` -> `base_link`, also on /tf), AMCL's particles (nav2_msgs/ParticleCloud on /particle_cloud and,
 when asked, geometry_msgs/PoseArray on /particlecloud, in `map`, with map -> odom on /tf), the global and
-local plans, the map (transient local) and a camera's CameraInfo; it takes /cmd_vel; and it serves the
-parameters of amcl (max_particles, min_particles, max_beams), controller_server (controller_frequency) and
-the detector (its wait) through SetParameters / GetParameters, refusing what Nav2 refuses (a wrong type,
-max_particles below min_particles). `on_set(node, name, value)` is each node's parameter callback: it hands
-the value to the robot's localization, planner or detector, or returns why it is refused.
+local plans, the map (transient local) and a camera's CameraInfo; it takes /cmd_vel and /initialpose; and
+it serves the parameters of amcl (max_particles, min_particles, max_beams), controller_server
+(controller_frequency) and the detector (its wait) through SetParameters / GetParameters, refusing what
+Nav2 refuses (a wrong type, max_particles below min_particles). `on_set(node, name, value)` is each node's
+parameter callback: it hands the value to the robot's localization, planner or detector, or returns why it
+is refused.
 
 Stamps: the robot's own time line (the rig's simulated time, or the robot's clock) is moved to ROS time by
 `to_ros_time` for every header.
@@ -64,6 +65,7 @@ class RobotTopics:
     tf: str = "/tf"
     map: str = "/map"
     camera: str = ""
+    initialpose: str = "/initialpose"
 
 
 def _amcl_refusal(values: Mapping[str, ParameterScalar]) -> Callable[[str, ParameterScalar], str | None]:
@@ -114,6 +116,11 @@ class Ros2Robot:
             if name:
                 qos = NAV2_TOPICS.get(f"/{role}", SENSOR_DATA if role == "camera" else NAV2_TOPICS["/odom"])
                 self._writers[role] = participant.writer(topic_name(name), message_type, qos)
+        self._initial_poses: Reader[msgs.PoseWithCovarianceStamped] | None = None
+        if names.initialpose:  # amcl: rclcpp::SystemDefaultsQoS()
+            self._initial_poses = participant.reader(
+                topic_name(names.initialpose), msgs.PoseWithCovarianceStamped, NAV2_TOPICS["/odom"]
+            )
         self._commands: Reader[msgs.Twist] | None = None
         if names.cmd_vel:
             self._commands = participant.reader(
@@ -208,6 +215,12 @@ class Ros2Robot:
             return []
         return [VelocityCommand(stamp_s, convert.twist_of(twist)) for twist, _ in self._commands.take()]
 
+    def take_initial_poses(self) -> list[msgs.PoseWithCovarianceStamped]:
+        """The /initialpose messages received since the last call (AMCL re-initializes around them)."""
+        if self._initial_poses is None:
+            return []
+        return [message for message, _ in self._initial_poses.take()]
+
     def service(self) -> list[tuple[str, str, ParameterScalar]]:
         """Answers the parameter requests waiting; (node, name, value) of each value a node took."""
         return [
@@ -225,9 +238,10 @@ class Ros2Robot:
         for writer in self._writers.values():
             writer.close()
         self._writers.clear()
-        if self._commands is not None:
-            self._commands.close()
-            self._commands = None
+        for reader in (self._commands, self._initial_poses):
+            if reader is not None:
+                reader.close()
+        self._commands = self._initial_poses = None
 
 
 def _inverse(pose: Pose2D) -> Pose2D:
