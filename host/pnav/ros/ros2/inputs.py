@@ -6,8 +6,9 @@
 Subscriptions (topic names and QoS: pnav.ros.ros2.dds.NAV2_TOPICS; each topic can be renamed or turned off
 with an empty value): /scan (best effort), /odom, /cmd_vel, /particle_cloud (nav2_msgs/ParticleCloud, best
 effort as nav2_amcl publishes it) and /particlecloud (geometry_msgs/PoseArray), /plan, /local_plan, /tf,
-/map (transient local: the map arrives even when it was published before the agent joined), /goal_pose
-(a goal from RViz) and, when `camera` names one, a camera's CameraInfo (one CameraFrame per image; without
+/map (transient local: the map arrives even when it was published before the agent joined), when `goal`
+names it a goal topic (RViz's /goal_pose: for a robot whose drives the agent commands itself; beside Nav2,
+Nav2 drives) and, when `camera` names one, a camera's CameraInfo (one CameraFrame per image; without
 a camera each odometry message stands for a frame, as the bag replay does).
 
 Stamps: a message's header stamp (ROS time) moved onto the agent's clock by the offset between the two
@@ -79,7 +80,7 @@ class Ros2Settings:
     local_plan: str = "/local_plan"
     tf: str = "/tf"
     map: str = "/map"
-    goal: str = "/goal_pose"
+    goal: str = ""  # e.g. /goal_pose: only where the agent drives the robot itself (Nav2 drives its own)
     camera: str = ""
     amcl: str = "/amcl"
     controller: str = "/controller_server"
