@@ -3,12 +3,13 @@ built on pnav.ros.ros2.robot, which publishes with Nav2's QoS and serves Nav2's 
 
     python nav2_peer.py            # CYCLONEDDS_URI and ROS_DOMAIN_ID name the test's loopback domain
 
-It publishes the map once (transient local), then at 20 Hz odometry, at 10 Hz a scan, particles and both
-plans, with header stamps from this machine's clock (ROS time). It serves /amcl, /controller_server and
-/detector. Lines on stdout (JSON): {"ready": true} once it runs, {"set": [node, name, value]} for each
-parameter taken, {"initialpose": [x, y, frame, var x, var yaw]} for each /initialpose. Commands on stdin,
-one per line: `future` (the next scan is stamped 5 s ahead), `late` (the next scan is stamped 1 s before
-the last one stamped right), `silent` (the parameter services stop answering), `quit`.
+It publishes the map and two waypoints once (transient local), then at 20 Hz odometry, at 10 Hz a scan,
+particles, both plans and a person 1 m ahead, with header stamps from this machine's clock (ROS time). It
+serves /amcl, /controller_server and /detector. Lines on stdout (JSON): {"ready": true} once it runs,
+{"set": [node, name, value]} for each parameter taken, {"initialpose": [x, y, frame, var x, var yaw]} for
+each /initialpose. Commands on stdin, one per line: `future` (the next scan is stamped 5 s ahead), `late`
+(the next scan is stamped 1 s before the last one stamped right), `silent` (the parameter services stop
+answering), `quit`.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def main() -> int:
     occupied = np.zeros((40, 60), dtype=bool)
     occupied[0, :] = occupied[-1, :] = True
     robot.publish_map(OccupancyMap(occupied, np.zeros_like(occupied), 0.05, -1.5, -1.0), time.time())
+    robot.publish_waypoints([Pose2D(1.0, 0.0, 0.0), Pose2D(0.5, 0.4, 1.0)], time.time())
     say(ready=True)
     start = time.time()
     next_scan = next_odom = start
@@ -96,6 +98,7 @@ def main() -> int:
                 robot.publish_plan(Plan(now, "global", path_x, np.zeros(20)))
                 robot.publish_plan(Plan(now, "local", path_x[:5], np.zeros(5)))
                 robot.publish_camera_frame(now)
+                robot.publish_people([(x + 1.0, 0.2)], now)
             robot.service()
             for pose in robot.take_initial_poses():
                 position, covariance = pose.pose.pose.position, pose.pose.covariance

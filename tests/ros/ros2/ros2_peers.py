@@ -18,11 +18,13 @@ START_TIMEOUT_S = 30.0
 
 
 class Nav2Peer:
-    """nav2_peer.py in its own process (and process group); its JSON lines arrive on `lines`."""
+    """nav2_peer.py in its own process (and process group); its JSON lines arrive on `lines`, and the
+    parameters it took and the initial poses it got are also kept (`taken`, `initial_poses`)."""
 
     def __init__(self, env: dict[str, str], extra_env: dict[str, str] | None = None) -> None:
         self.lines: queue.Queue[dict[str, Any]] = queue.Queue()
         self.taken: list[list[Any]] = []
+        self.initial_poses: list[list[Any]] = []
         self.process = subprocess.Popen(
             [sys.executable, str(PEER_SCRIPT)],
             env={**env, **(extra_env or {})},
@@ -48,6 +50,8 @@ class Nav2Peer:
                 continue
             if "set" in line:
                 self.taken.append(line["set"])
+            if "initialpose" in line:
+                self.initial_poses.append(line["initialpose"])
             self.lines.put(line)
 
     def expect(self, predicate: Any, timeout_s: float) -> dict[str, Any] | None:

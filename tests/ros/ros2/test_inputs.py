@@ -17,7 +17,7 @@ pytest.importorskip("cyclonedds")
 
 from ros2_peers import Nav2Peer
 
-from pnav.agent.inputs import CameraFrame, MapUpdate, NavigationSettings
+from pnav.agent.inputs import CameraFrame, Detections, Goals, MapUpdate, NavigationSettings
 from pnav.agent.types import LaserScan, Odometry, ParticleCloud, Plan
 from pnav.clock import MonotonicClock
 from pnav.errors import PnavError
@@ -69,10 +69,11 @@ def of(events: list[Any], kind: type) -> list[Any]:
 
 
 def test_the_robots_inputs_arrive_typed_and_stamped(peer: Nav2Peer, inputs: Ros2Inputs) -> None:
-    """GIVEN a Nav2 robot publishing with Nav2's QoS, its map published before the agent joined WHEN the
-    source polls THEN the map arrives (transient local), then scans, odometry with a camera frame each,
-    weighted particles and both plans, typed; stamps are the header stamps on the agent's clock (the
-    scan's age is what the peer's clock says), increasing per topic, never after the poll."""
+    """GIVEN a Nav2 robot publishing with Nav2's QoS, its map and waypoints published before the agent
+    joined WHEN the source polls THEN the map and the waypoint loop arrive (transient local), then scans,
+    odometry with a camera frame each, weighted particles, both plans and the detector's people, typed;
+    stamps are the header stamps on the agent's clock (the scan's age is what the peer's clock says),
+    increasing per topic, never after the poll."""
 
     def enough(events: list[Any]) -> bool:
         plans = of(events, Plan)
@@ -81,10 +82,16 @@ def test_the_robots_inputs_arrive_typed_and_stamped(peer: Nav2Peer, inputs: Ros2
             and len(of(events, ParticleCloud)) >= 4
             and {plan.kind for plan in plans} == {"global", "local"}
             and bool(of(events, MapUpdate))
+            and bool(of(events, Goals))
+            and bool(of(events, Detections))
         )
 
     events = poll_until(inputs, enough)
     grid = of(events, MapUpdate)[0].map
+    goals = of(events, Goals)[0]
+    assert goals.loop and [(p.x_m, p.y_m) for p in goals.waypoints] == [(1.0, 0.0), (0.5, 0.4)]
+    person = of(events, Detections)[-1].people[0]
+    assert person[1:] == pytest.approx((0.2, 0.3)) and person[0] > 1.0
     assert grid.occupied.shape == (40, 60) and grid.occupied[0].all() and not grid.occupied[1:-1].any()
     scans = of(events, LaserScan)
     assert len(scans[0].ranges_m) == 360 and np.allclose(scans[0].ranges_m, 2.0, atol=0.1)
@@ -132,9 +139,9 @@ def test_settings_reach_nav2_as_its_parameters(peer: Nav2Peer, inputs: Ros2Input
     assert isinstance(taken[[t[1] for t in taken].index("controller_frequency")][2], float)
     assert {report.outcome for report in inputs.reports} == {Outcome.SET}
     # Nav2's amcl re-creates its filter on a max_particles change: the last estimate went to /initialpose.
-    pose = peer.expect(lambda line: "initialpose" in line, WAIT_S)
-    assert pose is not None and inputs.initial_poses_sent == 1
-    x, y, frame, variance_x, variance_yaw = pose["initialpose"]
+    poll_until(inputs, lambda _: bool(peer.initial_poses))
+    assert inputs.initial_poses_sent == 1 and len(peer.initial_poses) == 1
+    x, y, frame, variance_x, variance_yaw = peer.initial_poses[0]
     assert x > 0.0 and abs(y) < 0.05  # the robot drives along x at 0.2 m/s, its particles around it
     assert frame == "map" and 0.0 < variance_x < 0.01 and 0.0 < variance_yaw < 0.01
 

@@ -8,7 +8,9 @@ with an empty value): /scan (best effort), /odom, /cmd_vel, /particle_cloud (nav
 effort as nav2_amcl publishes it) and /particlecloud (geometry_msgs/PoseArray), /plan, /local_plan, /tf,
 /map (transient local: the map arrives even when it was published before the agent joined), when `goal`
 names it a goal topic (RViz's /goal_pose: for a robot whose drives the agent commands itself; beside Nav2,
-Nav2 drives) and, when `camera` names one, a camera's CameraInfo (one CameraFrame per image; without
+Nav2 drives), /pnav/waypoints (geometry_msgs/PoseArray in map, transient local: the agent's waypoint loop,
+as the ROS 1 node reads it), /people (geometry_msgs/PoseArray in map: the detector's people, each a disc
+of `person_radius`) and, when `camera` names one, a camera's CameraInfo (one CameraFrame per image; without
 a camera each odometry message stands for a frame, as the bag replay does).
 
 Stamps: a message's header stamp (ROS time) moved onto the agent's clock by the offset between the two
@@ -41,6 +43,7 @@ from typing import Any
 
 from pnav.agent.inputs import (
     CameraFrame,
+    Detections,
     Goals,
     InputContext,
     InputEvent,
@@ -81,6 +84,10 @@ class Ros2Settings:
     tf: str = "/tf"
     map: str = "/map"
     goal: str = ""  # e.g. /goal_pose: only where the agent drives the robot itself (Nav2 drives its own)
+    waypoints: str = "/pnav/waypoints"  # geometry_msgs/PoseArray in map, transient local: the agent's loop
+    loop: bool = True  # the waypoints are driven as a loop
+    people: str = "/people"  # geometry_msgs/PoseArray in map: the detector's people
+    person_radius: float = 0.3  # m: the disc each person of `people` stands for
     camera: str = ""
     amcl: str = "/amcl"
     controller: str = "/controller_server"
@@ -121,7 +128,7 @@ class Ros2Settings:
         return {
             role: getattr(self, role)
             for role in ("scan", "odom", "cmd_vel", "particle_cloud", "particlecloud", "plan", "local_plan",
-                         "tf", "map", "goal", "camera")
+                         "tf", "map", "goal", "waypoints", "people", "camera")
             if getattr(self, role)
         }  # fmt: skip
 
@@ -197,6 +204,7 @@ class Ros2Inputs(RobotInputs):
         self._now_s = -math.inf  # the last poll's time: the parameter clients run on the agent's clock
         self._last_cloud: Any = None
         self._initial_pose: Any = None
+        self._initial_pose_due = False  # a confirmed change waits for the first particle cloud
         self.initial_poses_sent = 0
 
     # ---------------------------------------------------------------------------------- open
@@ -232,6 +240,8 @@ class Ros2Inputs(RobotInputs):
                 "tf": (msgs.TFMessage, dds.TF),
                 "map": (msgs.OccupancyGrid, dds.MAP),
                 "goal": (msgs.PoseStamped, dds.DEFAULT),
+                "waypoints": (msgs.PoseArray, dds.MAP),
+                "people": (msgs.PoseArray, dds.DEFAULT.with_depth(20)),
                 "camera": (msgs.CameraInfo, dds.SENSOR_DATA.with_depth(10)),
             }
             for role, topic in settings.topics().items():
@@ -283,6 +293,7 @@ class Ros2Inputs(RobotInputs):
                     self._warn_once(state, "decode", f"{state.topic}: a sample could not be read ({error})")
         for client in self._clients.values():
             self._report(client.service(now_s))
+        self._send_initial_pose()
         events.sort(key=lambda event: event.stamp_s)
         return events
 
@@ -351,6 +362,15 @@ class Ros2Inputs(RobotInputs):
             return [MapUpdate(stamp, convert.occupancy_map(message))]
         if role == "goal":
             return [Goals(stamp, (convert.pose2d(message.pose),), loop=False)]
+        if role == "waypoints":
+            return [
+                Goals(stamp, tuple(convert.pose2d(pose) for pose in message.poses), loop=self.settings.loop)
+            ]
+        if role == "people":
+            radius = self.settings.person_radius
+            return [
+                Detections(stamp, tuple((pose.position.x, pose.position.y, radius) for pose in message.poses))
+            ]
         return [CameraFrame(stamp)]
 
     def _ordered(self, state: TopicState, stamp: float) -> float | None:
@@ -448,15 +468,17 @@ class Ros2Inputs(RobotInputs):
             else:
                 self._warn(report.line())
         if reinitialized:
-            self._send_initial_pose()
+            self._initial_pose_due = True
+        self._send_initial_pose()
         if reports and self.outputs is not None:
             self.outputs.parameters(self.ros_time(), self.parameter_statuses())
 
     def _send_initial_pose(self) -> None:
         from pnav.ros.ros2 import convert
 
-        if self._initial_pose is None or self._last_cloud is None:
+        if not self._initial_pose_due or self._initial_pose is None or self._last_cloud is None:
             return
+        self._initial_pose_due = False
         message = convert.initial_pose_msg(self._last_cloud, self.ros_time())
         if message is not None:
             self._initial_pose.write(message)

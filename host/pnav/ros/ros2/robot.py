@@ -4,7 +4,8 @@
 It publishes with Nav2's own QoS (pnav.ros.ros2.dds.NAV2_TOPICS) the scan (frame `base_scan`), odometry
 (`odom` -> `base_link`, also on /tf), AMCL's particles (nav2_msgs/ParticleCloud on /particle_cloud and,
 when asked, geometry_msgs/PoseArray on /particlecloud, in `map`, with map -> odom on /tf), the global and
-local plans, the map (transient local) and a camera's CameraInfo; it takes /cmd_vel and /initialpose; and
+local plans, the map (transient local), a camera's CameraInfo, the waypoint loop (/pnav/waypoints,
+transient local) and the detector's people (/people); it takes /cmd_vel and /initialpose; and
 it serves the parameters of amcl (max_particles, min_particles, max_beams), controller_server
 (controller_frequency) and the detector (its wait) through SetParameters / GetParameters, refusing what
 Nav2 refuses (a wrong type, max_particles below min_particles). `on_set(node, name, value)` is each node's
@@ -26,10 +27,11 @@ from pnav.agent.planner.grid import OccupancyMap
 from pnav.agent.types import LaserScan, Odometry, ParticleCloud, Plan, VelocityCommand
 from pnav.geometry import Pose2D
 from pnav.ros.ros2 import convert, msgs
-from pnav.ros.ros2.dds import NAV2_TOPICS, SENSOR_DATA, Participant, Reader, Writer, topic_name
+from pnav.ros.ros2.dds import DEFAULT, MAP, NAV2_TOPICS, SENSOR_DATA, Participant, Reader, Writer, topic_name
 from pnav.ros.ros2.parameters import ParameterScalar, ParameterServer
 
 # (node, name, value) -> None to take the value, or the reason it is refused (a node's parameter callback).
+ROBOT_QOS = {"camera": SENSOR_DATA, "waypoints": MAP, "people": DEFAULT}
 ParameterHook = Callable[[str, str, ParameterScalar], "str | None"]
 
 
@@ -65,6 +67,8 @@ class RobotTopics:
     tf: str = "/tf"
     map: str = "/map"
     camera: str = ""
+    waypoints: str = "/pnav/waypoints"
+    people: str = "/people"
     initialpose: str = "/initialpose"
 
 
@@ -111,10 +115,12 @@ class Ros2Robot:
             ("tf", msgs.TFMessage),
             ("map", msgs.OccupancyGrid),
             ("camera", msgs.CameraInfo),
+            ("waypoints", msgs.PoseArray),
+            ("people", msgs.PoseArray),
         ):
             name = getattr(names, role)
             if name:
-                qos = NAV2_TOPICS.get(f"/{role}", SENSOR_DATA if role == "camera" else NAV2_TOPICS["/odom"])
+                qos = ROBOT_QOS.get(role) or NAV2_TOPICS[f"/{role}"]
                 self._writers[role] = participant.writer(topic_name(name), message_type, qos)
         self._initial_poses: Reader[msgs.PoseWithCovarianceStamped] | None = None
         if names.initialpose:  # amcl: rclcpp::SystemDefaultsQoS()
@@ -194,6 +200,21 @@ class Ros2Robot:
         if "camera" in self._writers:
             head = convert.header(self._ros(stamp_s), self.frames.camera)
             self._writers["camera"].write(msgs.CameraInfo(header=head, width=width, height=height))
+
+    def publish_waypoints(self, waypoints: list[Pose2D], stamp_s: float) -> None:
+        """The waypoint loop for the agent (latched: transient local)."""
+        if "waypoints" in self._writers:
+            head = convert.header(self._ros(stamp_s), self.frames.map)
+            self._writers["waypoints"].write(
+                msgs.PoseArray(header=head, poses=[convert.pose_msg(p) for p in waypoints])
+            )
+
+    def publish_people(self, people: list[tuple[float, float]], stamp_s: float) -> None:
+        """The detector's people (their positions in map) in the frame taken at stamp_s."""
+        if "people" in self._writers:
+            head = convert.header(self._ros(stamp_s), self.frames.map)
+            poses = [convert.pose_msg(Pose2D(x_m, y_m, 0.0)) for x_m, y_m in people]
+            self._writers["people"].write(msgs.PoseArray(header=head, poses=poses))
 
     def publish_transforms(self, ros_stamp_s: float, transforms: list[tuple[str, str, Pose2D]]) -> None:
         """Transforms already in ROS time (parent, child, pose of the child in the parent)."""
