@@ -273,6 +273,12 @@ class Ros2Inputs(RobotInputs):
             self.close()
             raise
 
+    @property
+    def sink(self) -> Any:
+        """The agent's records onto the bus (pnav.ros.ros2.outputs): one more recording sink of the agent,
+        which takes it once these inputs are open; None when they publish nothing."""
+        return self.outputs
+
     # ---------------------------------------------------------------------------------- poll
 
     def poll(self, now_s: float) -> list[InputEvent]:

@@ -86,6 +86,7 @@ class Ros2Outputs:
         self.ros_time = ros_time
         self._writers: dict[str, Writer[Any]] = {}
         self.published = 0
+        self.closed = False
         self._last: dict[str, Any] = {}
         # Made now, so that subscribers have found them by the first sample.
         for name, (message_type, latched) in TOPICS.items():
@@ -100,6 +101,8 @@ class Ros2Outputs:
         return writer
 
     def _publish(self, topic: str, message: Any) -> None:
+        if self.closed:  # the recording closed its sinks before the inputs closed the bus
+            return
         self._writer(topic, type(message)).write(message)
         self.published += 1
 
@@ -273,6 +276,8 @@ class Ros2Outputs:
         pass
 
     def close(self) -> None:
+        """Safe to call twice (the agent's recording and the inputs both close it)."""
+        self.closed = True
         for writer in self._writers.values():
             writer.close()
         self._writers.clear()
