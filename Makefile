@@ -14,11 +14,19 @@ SYSTEM_PYTHON ?= /usr/bin/python3
 APT_PACKAGES := build-essential cmake ninja-build pkg-config googletest libgtest-dev \
 	python3-venv python3-dev clang-format \
 	gcc-avr binutils-avr avr-libc arduino-core-avr avrdude \
-	simavr libsimavr-dev libsimavrparts1 libelf-dev systemd
+	simavr libsimavr-dev libsimavrparts1 libelf-dev systemd \
+	$(ROS1_APT_PACKAGES)
+
+# ROS 1 from Debian (ros_comm 1.15.15) for the system interpreter: roscore, rospy, rosbag, rostopic, rosparam,
+# dynamic_reconfigure and the messages of the paper's navigation stack (pnav agent --ros1, tests/ros/ros1).
+ROS1_APT_PACKAGES := python3-roslaunch python3-rosmaster rosout python3-rospy python3-rosbag \
+	python3-rostopic python3-rosparam python3-rosnode python3-rosservice python3-dynamic-reconfigure \
+	python3-std-msgs python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-tf2-msgs
 
 PY_DIRS := $(wildcard host sim hil tests protocol)
 SETUP_STAMP := $(BUILD)/.setup-apt
 VENV_STAMP := $(VENV)/.installed
+VENV_SITE_STAMP := $(VENV)/.system-site-packages
 
 .PHONY: help setup test test-native test-python lint format bench generate demo clean
 
@@ -30,7 +38,7 @@ help:
 	@echo "make firmware  build the PDMS firmware (.elf/.hex) with Debian's avr-gcc"
 	@echo "make demo      the virtual robot with the real firmware and the agent"
 
-setup: $(SETUP_STAMP) $(VENV_STAMP)
+setup: $(SETUP_STAMP) $(VENV_SITE_STAMP) $(VENV_STAMP)
 
 $(SETUP_STAMP): Makefile
 	@missing=""; for p in $(APT_PACKAGES); do \
@@ -48,8 +56,14 @@ $(SETUP_STAMP): Makefile
 # workspace's `dev` group (pyproject.toml; pip >= 25.1 reads dependency groups).
 PROJECTS := host/pyproject.toml sim/pyproject.toml hil/pyproject.toml
 
-$(VENV_STAMP): pyproject.toml $(PROJECTS) | $(SETUP_STAMP)
-	@test -x $(PY) || $(SYSTEM_PYTHON) -m venv $(VENV)
+# The venv sees the system's site packages (Debian's rospy and messages); its own packages come first.
+# A venv made without them is switched over in place (its pyvenv.cfg), once.
+$(VENV_SITE_STAMP): | $(SETUP_STAMP)
+	@test -x $(PY) || $(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV)
+	@sed -i 's/^include-system-site-packages = false$$/include-system-site-packages = true/' $(VENV)/pyvenv.cfg
+	@touch $@
+
+$(VENV_STAMP): pyproject.toml $(PROJECTS) | $(SETUP_STAMP) $(VENV_SITE_STAMP)
 	$(PY) -m pip install -q --upgrade 'pip>=25.1'
 	$(PY) -m pip install -q -e './host[train]' -e ./sim -e ./hil --group dev
 	@touch $@

@@ -1,0 +1,153 @@
+"""ROS 1 messages to pnav's typed inputs and back.
+
+Reading: a message arrives as raw bytes with its connection header (rospy.AnyMsg), so the type is known
+before anything is decoded and a wrong type is an error naming both. Its header stamp is read off the raw
+bytes (a std_msgs/Header is first in every stamped message) and the body is decoded with numpy arrays;
+the field-by-field conversion is pnav.agent.bag_inputs' (one conversion for bags and for live topics).
+
+Writing (the virtual robot and the tests' peers): pnav's types as the messages a robot publishes.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from pnav.agent.bag_inputs import Input, to_input
+from pnav.agent.bag_inputs import _pose as pose_of  # geometry_msgs/Pose -> Pose2D
+from pnav.agent.bag_inputs import _twist as twist_of  # geometry_msgs/Twist -> Twist
+from pnav.agent.types import LaserScan
+from pnav.errors import PnavError
+from pnav.geometry import Pose2D, Twist
+from pnav.ros.ros1 import ros1_module
+
+HEADER_STAMP = struct.Struct("<III")  # std_msgs/Header: seq, stamp.secs, stamp.nsecs (then frame_id)
+# bag_inputs' roles for the ROS 1 roles it converts.
+BAG_ROLES = {
+    "scan": "scan",
+    "odom": "odom",
+    "cmd_vel": "cmd_vel",
+    "particles": "particles",
+    "global_plan": "global_plan",
+    "local_plan": "local_plan",
+}
+
+
+def message_class(ros_type: str) -> Any:
+    """The generated class of a ROS 1 message type ("sensor_msgs/LaserScan")."""
+    package, _, name = ros_type.partition("/")
+    module = ros1_module(f"{package}.msg")
+    try:
+        return getattr(module, name)
+    except AttributeError as error:
+        raise PnavError(f"ROS 1 package {package} has no message {name}", "check the type name") from error
+
+
+def header_stamp_s(raw: bytes) -> float | None:
+    """The header stamp (ROS time, s) of a serialized stamped message; None when it is unset (zero)."""
+    if len(raw) < HEADER_STAMP.size:
+        raise PnavError(f"a stamped message of {len(raw)} bytes is too short for its header")
+    _, secs, nsecs = HEADER_STAMP.unpack_from(raw, 0)
+    if secs == 0 and nsecs == 0:
+        return None
+    return secs + nsecs * 1e-9
+
+
+def decode(ros_type: str, raw: bytes) -> Any:
+    """The message of `ros_type` in `raw` (its arrays of numbers as numpy arrays)."""
+    message = message_class(ros_type)()
+    message.deserialize_numpy(raw, np)
+    return message
+
+
+def to_typed(role: str, ros_type: str, message: Any, stamp_s: float) -> Input:
+    """The pnav input of a decoded message of `role`, stamped on the agent's clock."""
+    package, _, name = ros_type.partition("/")
+    return to_input(BAG_ROLES[role], f"{package}/msg/{name}", message, stamp_s)
+
+
+# Writing -----------------------------------------------------------------------------------------------
+
+
+def ros_time(stamp_s: float) -> Any:
+    return ros1_module("genpy").Time.from_sec(max(0.0, stamp_s))
+
+
+def header(stamp_s: float, frame_id: str) -> Any:
+    result = ros1_module("std_msgs.msg").Header()
+    result.stamp = ros_time(stamp_s)
+    result.frame_id = frame_id
+    return result
+
+
+def pose_msg(pose: Pose2D) -> Any:
+    geometry = ros1_module("geometry_msgs.msg")
+    result = geometry.Pose()
+    result.position.x, result.position.y = pose.x_m, pose.y_m
+    result.orientation.z, result.orientation.w = math.sin(pose.yaw_rad / 2), math.cos(pose.yaw_rad / 2)
+    return result
+
+
+def twist_msg(twist: Twist) -> Any:
+    result = ros1_module("geometry_msgs.msg").Twist()
+    result.linear.x, result.linear.y, result.angular.z = (
+        twist.linear_x_m_s,
+        twist.linear_y_m_s,
+        twist.angular_z_rad_s,
+    )
+    return result
+
+
+def laser_scan_msg(scan: LaserScan, stamp_s: float, frame_id: str, scan_time_s: float = 0.0) -> Any:
+    result = ros1_module("sensor_msgs.msg").LaserScan()
+    result.header = header(stamp_s, frame_id)
+    result.angle_min = scan.angle_min_rad
+    result.angle_increment = scan.angle_increment_rad
+    result.angle_max = scan.angle_min_rad + scan.angle_increment_rad * max(len(scan.ranges_m) - 1, 0)
+    result.scan_time = scan_time_s
+    result.range_min, result.range_max = scan.range_min_m, scan.range_max_m
+    result.ranges = np.asarray(scan.ranges_m, dtype=np.float32)
+    return result
+
+
+def odometry_msg(pose: Pose2D, twist: Twist, stamp_s: float, frame_id: str, child_frame_id: str) -> Any:
+    result = ros1_module("nav_msgs.msg").Odometry()
+    result.header = header(stamp_s, frame_id)
+    result.child_frame_id = child_frame_id
+    result.pose.pose = pose_msg(pose)
+    result.twist.twist = twist_msg(twist)
+    return result
+
+
+def pose_array_msg(poses: Sequence[Pose2D], stamp_s: float, frame_id: str) -> Any:
+    result = ros1_module("geometry_msgs.msg").PoseArray()
+    result.header = header(stamp_s, frame_id)
+    result.poses = [pose_msg(pose) for pose in poses]
+    return result
+
+
+def path_msg(x_m: Sequence[float], y_m: Sequence[float], stamp_s: float, frame_id: str) -> Any:
+    geometry = ros1_module("geometry_msgs.msg")
+    result = ros1_module("nav_msgs.msg").Path()
+    result.header = header(stamp_s, frame_id)
+    for x, y in zip(x_m, y_m, strict=True):
+        stamped = geometry.PoseStamped()
+        stamped.header = result.header
+        stamped.pose = pose_msg(Pose2D(float(x), float(y), 0.0))
+        result.poses.append(stamped)
+    return result
+
+
+def transform_msg(pose: Pose2D, stamp_s: float, parent: str, child: str) -> Any:
+    """One geometry_msgs/TransformStamped: `child` at `pose` in `parent` (for a tf2_msgs/TFMessage)."""
+    result = ros1_module("geometry_msgs.msg").TransformStamped()
+    result.header = header(stamp_s, parent)
+    result.child_frame_id = child
+    result.transform.translation.x, result.transform.translation.y = pose.x_m, pose.y_m
+    result.transform.rotation.z = math.sin(pose.yaw_rad / 2)
+    result.transform.rotation.w = math.cos(pose.yaw_rad / 2)
+    return result
