@@ -14,7 +14,7 @@ HERE = str(Path(__file__).resolve().parent)
 if HERE not in sys.path:
     sys.path.insert(0, HERE)
 
-from ros1_graph import RosGraph, ros1_missing  # noqa: E402
+from ros1_graph import RosGraph, ros1_installable, ros1_missing  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
@@ -24,7 +24,9 @@ def ros_graph(tmp_path: Path) -> Iterator[RosGraph]:
     """A running roscore of this test alone; every process started on it is stopped at the end."""
     missing = ros1_missing()
     if missing:
-        pytest.skip(missing)
+        if ros1_installable():  # Debian offers it: not installing it is a set-up fault, not a reason to skip
+            pytest.fail(f"{missing}; run make setup")
+        pytest.skip(f"{missing}, and this machine's package manager offers no ROS 1")
     graph = RosGraph(tmp_path, REPO_ROOT)
     graph.start_master()
     try:

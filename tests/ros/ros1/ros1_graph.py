@@ -26,6 +26,7 @@ HERE = Path(__file__).resolve().parent
 PEERS = HERE / "peers"
 MASTER_START_S = 20.0  # roscore takes 1-2 s on a quiet machine; much more when 8 helpers build at once
 STOP_S = 10.0
+PROCESS_START_S = 30.0
 
 
 def ros1_missing() -> str | None:
@@ -37,6 +38,17 @@ def ros1_missing() -> str | None:
         if importlib.util.find_spec(module) is None:
             return f"{module} does not import in this venv (make setup makes it with --system-site-packages)"
     return None
+
+
+def ros1_installable() -> bool:
+    """Whether this machine's package manager offers Debian's ROS 1 (then a missing one is a set-up fault)."""
+    try:
+        policy = subprocess.run(
+            ["apt-cache", "policy", "python3-rospy"], capture_output=True, text=True, timeout=30, check=False
+        ).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return "Candidate:" in policy and "Candidate: (none)" not in policy
 
 
 def free_port() -> int:
@@ -110,8 +122,10 @@ class Process:
     def wait_line(self, predicate: Callable[[str], bool], timeout_s: float, what: str) -> str:
         def found() -> str | None:
             if self.popen.poll() is not None and not any(predicate(line) for line in self.stdout()):
-                raise AssertionError(f"{self.args[1:3]} exited ({self.popen.returncode}) before {what}: "
-                                     f"{self.stderr()[-2000:]}")
+                raise AssertionError(
+                    f"{self.args[1:3]} exited ({self.popen.returncode}) before {what}: "
+                    f"{self.stderr()[-2000:]}"
+                )
             return next((line for line in self.stdout() if predicate(line)), None)
 
         return str(wait_until(found, timeout_s, what))
@@ -188,8 +202,14 @@ class RosGraph:
 
     def run(self, args: Sequence[str], timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            list(args), env=self.env, cwd=self.base, capture_output=True, text=True, timeout=timeout_s,
-            check=False, start_new_session=True,
+            list(args),
+            env=self.env,
+            cwd=self.base,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=False,
+            start_new_session=True,
         )
 
     def spawn(self, args: Sequence[str], stdin: bool = False) -> Process:
@@ -201,6 +221,18 @@ class RosGraph:
         """One of peers/*.py; ROS_PYTHON for rospy-only peers, sys.executable for those that use pnav."""
         return self.spawn([python, str(PEERS / script), *args], stdin=stdin)
 
+    def inputs_node(self, options: str = "") -> Process:
+        """pnav's ros1 RobotInputs in its own process (peers/pnav_inputs_node.py), once it is open."""
+        node = self.peer("pnav_inputs_node.py", options, stdin=True, python=sys.executable)
+        node.wait_line(lambda line: '"ready"' in line or "open_error" in line, PROCESS_START_S, "pnav's node")
+        return node
+
+    def ready_peer(self, script: str, *args: str, python: str = sys.executable) -> Process:
+        """A peer that prints {"ready": true} once it is on the graph."""
+        process = self.peer(script, *args, stdin=True, python=python)
+        process.wait_line(lambda line: '"ready"' in line, PROCESS_START_S, f"{script} to be ready")
+        return process
+
     def pnav(self, *args: str, stdin: bool = False) -> Process:
         return self.spawn([sys.executable, "-m", "pnav", *args], stdin=stdin)
 
@@ -209,7 +241,9 @@ class RosGraph:
         return {name: ros_type for name, ros_type in topics}
 
     def wait_for_topic(self, topic: str, timeout_s: float = 30.0) -> str:
-        return str(wait_until(lambda: self.published_topics().get(topic), timeout_s, f"a publisher of {topic}"))
+        return str(
+            wait_until(lambda: self.published_topics().get(topic), timeout_s, f"a publisher of {topic}")
+        )
 
     def close(self) -> None:
         for process in reversed(self.processes):

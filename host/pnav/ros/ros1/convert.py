@@ -18,8 +18,6 @@ from typing import Any
 import numpy as np
 
 from pnav.agent.bag_inputs import Input, to_input
-from pnav.agent.bag_inputs import _pose as pose_of  # geometry_msgs/Pose -> Pose2D
-from pnav.agent.bag_inputs import _twist as twist_of  # geometry_msgs/Twist -> Twist
 from pnav.agent.types import LaserScan
 from pnav.errors import PnavError
 from pnav.geometry import Pose2D, Twist
@@ -54,7 +52,7 @@ def header_stamp_s(raw: bytes) -> float | None:
     _, secs, nsecs = HEADER_STAMP.unpack_from(raw, 0)
     if secs == 0 and nsecs == 0:
         return None
-    return secs + nsecs * 1e-9
+    return float(secs) + float(nsecs) * 1e-9
 
 
 def decode(ros_type: str, raw: bytes) -> Any:

@@ -7,9 +7,9 @@ types (raised by the next poll()), and its messages are never decoded as somethi
 Stamps. A message's stamp is its header stamp moved onto the agent's clock (the age the header gives,
 subtracted from the time it arrived), or its arrival time when it has no header (a bare Twist) or an unset
 one. A header stamp ahead of ROS time by more than FUTURE_TOLERANCE_S (a publisher whose clock runs ahead)
-is taken as "now" and reported; a header stamp older than the last one of its topic is a message out of
-order: it is dropped and reported. So each topic's events are in stamp order, and poll() returns
-everything new, sorted by stamp.
+is stamped when it arrived and reported (it does not move the topic's order on: the next message with a
+true stamp is not out of order); a header stamp older than the last one of its topic is a message out of
+order: it is dropped and reported. poll() returns everything new, sorted by stamp.
 
 The stack's parameters (apply) go through dynamic_reconfigure clients that never block the agent
 (reconfigure.py); yolo_wait goes out on /yolo_wait and /pnav/yolo_wait (outputs.py).
@@ -74,8 +74,11 @@ class Ros1Inputs:
 
     def converters(self) -> dict[str, Callable[[str, Any, float], Input]]:
         """The roles this source turns into events, each with its conversion (ROS type, message, stamp)."""
-        return {role: (lambda ros_type, message, stamp_s, role=role: to_typed(role, ros_type, message, stamp_s))
-                for role in BAG_ROLES}
+
+        def typed(role: str) -> Callable[[str, Any, float], Input]:
+            return lambda ros_type, message, stamp_s: to_typed(role, ros_type, message, stamp_s)
+
+        return {role: typed(role) for role in BAG_ROLES}
 
     def open(self) -> None:
         node = Ros1Node.get(self.options.node_name, master_wait_s=self.options.master_wait_s)
@@ -87,7 +90,9 @@ class Ros1Inputs:
                 continue
             self._queues[role] = deque(maxlen=QUEUE_PER_ROLE)
             callback = self._callback(role, topic, convert)
-            self._subscribers.append(rospy.Subscriber(topic, rospy.AnyMsg, callback, queue_size=QUEUE_PER_ROLE))
+            self._subscribers.append(
+                rospy.Subscriber(topic, rospy.AnyMsg, callback, queue_size=QUEUE_PER_ROLE)
+            )
         self.outputs = Ros1Outputs(self.options, node)
         self.outputs.open()
         for server, name in self.options.servers.items():
@@ -106,7 +111,9 @@ class Ros1Inputs:
             self._warned.add((role, kind))
             print(f"pnav: {message}", file=sys.stderr)
 
-    def _callback(self, role: str, topic: str, convert: Callable[[str, Any, float], Input]) -> Callable[[Any], None]:
+    def _callback(
+        self, role: str, topic: str, convert: Callable[[str, Any, float], Input]
+    ) -> Callable[[Any], None]:
         accepted = INPUT_ROLES[role][1]
         counters = self.counters[role]
         rospy = self.node.rospy if self.node else None
@@ -141,24 +148,23 @@ class Ros1Inputs:
                         header_s = None
                         counters.undecodable += 1
                         return
-                    if header_s is not None:
-                        if header_s - ros_now_s > FUTURE_TOLERANCE_S:
-                            counters.future_stamps += 1
-                            self._warn_once(
-                                role,
-                                "future",
-                                f"{topic} from {publisher} is stamped {header_s - ros_now_s:.3f} s in the future "
-                                "(its clock runs ahead); taking such messages as received now; sync the clocks",
-                            )
-                            header_s = ros_now_s
+                    if header_s is not None and header_s - ros_now_s > FUTURE_TOLERANCE_S:
+                        counters.future_stamps += 1
+                        self._warn_once(
+                            role,
+                            "future",
+                            f"{topic} from {publisher} is stamped {header_s - ros_now_s:.3f} s in the future "
+                            "(its clock runs ahead); taking such messages as received now; sync the clocks",
+                        )
+                    elif header_s is not None:
                         last_s = self._last_header_s.get(role)
                         if last_s is not None and header_s < last_s:
                             counters.out_of_order += 1
                             self._warn_once(
                                 role,
                                 "order",
-                                f"{topic} from {publisher}: a message stamped {last_s - header_s:.3f} s before the "
-                                "one already taken; dropping messages out of order",
+                                f"{topic} from {publisher}: a message stamped {last_s - header_s:.3f} s "
+                                "before the one already taken; dropping messages out of order",
                             )
                             return
                         self._last_header_s[role] = header_s
@@ -168,7 +174,9 @@ class Ros1Inputs:
             except Exception as error:  # a malformed message loses itself, never the stream
                 with self._lock:
                     counters.undecodable += 1
-                self._warn_once(role, "decode", f"{topic}: a {ros_type} that cannot be read ({error}); dropped")
+                self._warn_once(
+                    role, "decode", f"{topic}: a {ros_type} that cannot be read ({error}); dropped"
+                )
                 return
             with self._lock:
                 queue = self._queues[role]

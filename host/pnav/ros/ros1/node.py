@@ -46,7 +46,7 @@ class _TimeoutTransport(xmlrpc.client.Transport):
         return connection
 
 
-def master_proxy(uri: str, timeout_s: float = PROBE_TIMEOUT_S) -> xmlrpc.client.ServerProxy:
+def master_proxy(uri: str, timeout_s: float = PROBE_TIMEOUT_S) -> Any:
     """An XML-RPC proxy of the master whose calls give up after timeout_s."""
     return xmlrpc.client.ServerProxy(uri, transport=_TimeoutTransport(timeout_s), allow_none=True)
 
@@ -68,7 +68,9 @@ def wait_for_master(uri: str, timeout_s: float) -> int:
         if pid is not None:
             return pid
         if time.monotonic() >= deadline:
-            raise PnavError(f"no ROS master answers at {uri} (ROS_MASTER_URI) within {timeout_s:g} s", MASTER_FIX)
+            raise PnavError(
+                f"no ROS master answers at {uri} (ROS_MASTER_URI) within {timeout_s:g} s", MASTER_FIX
+            )
         time.sleep(0.1)
 
 
@@ -177,13 +179,17 @@ class Ros1Node:
             if returned:
                 self._pending_params.update(self._owned_params)
         if was_online and pid is None:
-            print(f"pnav: the ROS master at {self.uri} is gone; keeping the robot safe until it returns",
-                  file=sys.stderr)
+            print(
+                f"pnav: the ROS master at {self.uri} is gone; keeping the robot safe until it returns",
+                file=sys.stderr,
+            )
         if returned:
             self._register_again()
             with self._lock:
                 self.master_returns += 1
-            print(f"pnav: the ROS master at {self.uri} is back (pid {pid}); registered again", file=sys.stderr)
+            print(
+                f"pnav: the ROS master at {self.uri} is back (pid {pid}); registered again", file=sys.stderr
+            )
             for callback in callbacks:
                 callback()
 

@@ -37,7 +37,10 @@ class Ros1Outputs:
 
     def open(self) -> None:
         rospy = self.node.rospy
-        for table, topic_of in ((PAPER_TOPICS, self.options.paper_topic), (PNAV_TOPICS, self.options.pnav_topic)):
+        for table, topic_of in (
+            (PAPER_TOPICS, self.options.paper_topic),
+            (PNAV_TOPICS, self.options.pnav_topic),
+        ):
             for name, (ros_type, latched) in table.items():
                 cls = message_class(ros_type)
                 publisher = rospy.Publisher(topic_of(name), cls, queue_size=QUEUE_SIZE, latch=latched)
@@ -49,7 +52,9 @@ class Ros1Outputs:
     def publish(self, name: str, value: float | int | str, stamp_s: float) -> None:
         """One value on its topic (and, for the paper's parameters, on the parameter server)."""
         if name not in self._publishers:
-            raise PnavError(f"pnav publishes no ROS 1 topic {name!r}", f"use one of {', '.join(self._publishers)}")
+            raise PnavError(
+                f"pnav publishes no ROS 1 topic {name!r}", f"use one of {', '.join(self._publishers)}"
+            )
         publisher, cls = self._publishers[name]
         if cls._type == "std_msgs/String":
             data: Any = str(value)

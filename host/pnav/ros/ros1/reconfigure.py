@@ -46,7 +46,7 @@ class Parameter:
     level: int = 0
 
 
-# amcl/cfg/AMCL.cfg and move_base/cfg/MoveBase.cfg (ros-planning/navigation, noetic): the parameters pnav sets.
+# amcl/cfg/AMCL.cfg and move_base/cfg/MoveBase.cfg (ros-planning/navigation, noetic): what pnav sets.
 AMCL_PARAMETERS = (
     Parameter("min_particles", "int", 100, 0, 1000, "Minimum allowed number of particles."),
     Parameter("max_particles", "int", 5000, 0, 10000, "Maximum allowed number of particles."),
@@ -78,7 +78,8 @@ def config_type(parameters: Sequence[Parameter], name: str = "Default") -> Any:
                 "max": p.maximum,
                 "edit_method": "",
                 "ctype": {"int": "int", "double": "double", "bool": "bool", "str": "std::string"}[p.kind],
-                "cconsttype": "const " + {"int": "int", "double": "double", "bool": "bool"}.get(p.kind, "char * const"),
+                "cconsttype": "const "
+                + {"int": "int", "double": "double", "bool": "bool"}.get(p.kind, "char * const"),
             }
             for p in parameters
         ],
@@ -256,10 +257,13 @@ class ReconfigureClient:
                 rospy.get_name(), self.service
             )
         except (OSError, xmlrpc.client.Error) as error:
-            raise PnavError(f"{self.service}: the ROS master cannot be reached ({error})", MASTER_FIX) from error
+            raise PnavError(
+                f"{self.service}: the ROS master cannot be reached ({error})", MASTER_FIX
+            ) from error
         if code != 1:
             raise PnavError(
-                f"{self.service} is not offered ({message})", f"start {self.node}, or name it with ros1:OPTIONS"
+                f"{self.service} is not offered ({message})",
+                f"start {self.node}, or name it with ros1:OPTIONS",
             )
         host, port = rospy.core.parse_rosrpc_uri(uri)
         request = service_types.ReconfigureRequest(encoding.encode_config(dict(values)))
@@ -285,4 +289,3 @@ class ReconfigureClient:
             raise PnavError(f"{self.service} answered {len(responses)} responses, not one")
         config = encoding.decode_config(responses[0].config)
         return {name: config[name] for name in values if name in config}
-

@@ -2,7 +2,8 @@
 
 argv[1]: the OPTIONS of `ros1:OPTIONS`. Prints one JSON line per event polled, {"ready": true} once open,
 {"error": ...} for an error raised by poll(). Takes JSON commands on stdin: {"op": "apply", knobs...},
-{"op": "publish", "values": {...}, "stamp_s": s}, {"op": "state"}, {"op": "quit"}.
+{"op": "publish", "values": {...}, "stamp_s": s}, {"op": "stream", "values": {...}, "rate_hz": r, "count": n}
+(published every 1/r s of the clock, n times), {"op": "state"}, {"op": "quit"}.
 """
 
 from __future__ import annotations
@@ -24,7 +25,11 @@ from pnav.ros.ros1.inputs import Ros1Inputs
 
 
 def summary(event: Any, now_s: float) -> dict[str, Any]:
-    found: dict[str, Any] = {"kind": type(event).__name__, "stamp_s": event.stamp_s, "age_s": now_s - event.stamp_s}
+    found: dict[str, Any] = {
+        "event": type(event).__name__,
+        "stamp_s": event.stamp_s,
+        "age_s": now_s - event.stamp_s,
+    }
     if is_dataclass(event):
         for field in fields(event):
             value = getattr(event, field.name)
@@ -59,15 +64,24 @@ def main() -> int:
 
     threading.Thread(target=read, daemon=True).start()
     emit({"ready": True})
+    stream: dict[str, Any] = {}
     while True:
         now_s = clock.now_s()
+        if stream and now_s >= stream["next_s"]:
+            assert inputs.outputs is not None
+            inputs.outputs.publish_many(stream["values"], now_s)
+            stream["next_s"] += 1.0 / stream["rate_hz"]
+            stream["count"] -= 1
+            if stream["count"] <= 0:
+                emit({"streamed": True})
+                stream = {}
         try:
             for event in inputs.poll(now_s):
                 emit(summary(event, now_s))
         except PnavError as error:
             emit({"error": str(error)})
         try:
-            command = commands.get(timeout=0.01)
+            command = commands.get(timeout=0.002 if stream else 0.01)
         except queue.Empty:
             continue
         op = command.pop("op")
@@ -81,17 +95,24 @@ def main() -> int:
             assert inputs.outputs is not None
             inputs.outputs.publish_many(command["values"], command["stamp_s"])
             emit({"published": sorted(command["values"])})
+        elif op == "stream":
+            stream = dict(command, next_s=clock.now_s())
         elif op == "state":
-            emit({
-                "state": {
-                    server: {name: vars(state) | {"settled": state.settled} for name, state in client.states().items()}
-                    for server, client in inputs.clients.items()
-                },
-                "calls": {server: client.calls for server, client in inputs.clients.items()},
-                "counters": {role: vars(counter) for role, counter in inputs.counters.items()},
-                "master_online": inputs.master_online,
-                "master_returns": inputs.node.master_returns if inputs.node else 0,
-            })
+            emit(
+                {
+                    "state": {
+                        server: {
+                            name: vars(state) | {"settled": state.settled}
+                            for name, state in client.states().items()
+                        }
+                        for server, client in inputs.clients.items()
+                    },
+                    "calls": {server: client.calls for server, client in inputs.clients.items()},
+                    "counters": {role: vars(counter) for role, counter in inputs.counters.items()},
+                    "master_online": inputs.master_online,
+                    "master_returns": inputs.node.master_returns if inputs.node else 0,
+                }
+            )
     inputs.close()
     emit({"closed": True})
     return 0

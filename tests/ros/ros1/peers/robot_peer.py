@@ -32,10 +32,14 @@ def build(command: dict[str, Any], stamp_s: float) -> Any:
     role = command["role"]
     if role == "scan":
         ranges = np.asarray(command["ranges_m"], dtype=np.float64)
-        scan = LaserScan(0.0, command.get("angle_min_rad", -np.pi), command["angle_increment_rad"], ranges, 0.1, 10.0)
+        scan = LaserScan(
+            0.0, command.get("angle_min_rad", -np.pi), command["angle_increment_rad"], ranges, 0.1, 10.0
+        )
         return convert.laser_scan_msg(scan, stamp_s, "base_scan")
     if role == "odom":
-        return convert.odometry_msg(Pose2D(*command["pose"]), Twist(*command["twist"]), stamp_s, "odom", "base_footprint")
+        return convert.odometry_msg(
+            Pose2D(*command["pose"]), Twist(*command["twist"]), stamp_s, "odom", "base_footprint"
+        )
     if role == "particles":
         return convert.pose_array_msg([Pose2D(*pose) for pose in command["poses"]], stamp_s, "map")
     if role == "path":
