@@ -12,17 +12,21 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
-from pnav.agent.bag_inputs import Input, to_input
+from pnav.agent.bag_inputs import Input, _pose, _twist, to_input
+from pnav.agent.planner.grid import OccupancyMap
 from pnav.agent.types import LaserScan
 from pnav.errors import PnavError
 from pnav.geometry import Pose2D, Twist
 from pnav.ros.ros1 import ros1_module
 
+# bag_inputs' conversions of the geometry messages (one for bags and live topics alike).
+pose_of = _pose  # geometry_msgs/Pose -> Pose2D
+twist_of = _twist  # geometry_msgs/Twist -> Twist
 HEADER_STAMP = struct.Struct("<III")  # std_msgs/Header: seq, stamp.secs, stamp.nsecs (then frame_id)
 # bag_inputs' roles for the ROS 1 roles it converts.
 BAG_ROLES = {
@@ -128,7 +132,7 @@ def pose_array_msg(poses: Sequence[Pose2D], stamp_s: float, frame_id: str) -> An
     return result
 
 
-def path_msg(x_m: Sequence[float], y_m: Sequence[float], stamp_s: float, frame_id: str) -> Any:
+def path_msg(x_m: Iterable[float], y_m: Iterable[float], stamp_s: float, frame_id: str) -> Any:
     geometry = ros1_module("geometry_msgs.msg")
     result = ros1_module("nav_msgs.msg").Path()
     result.header = header(stamp_s, frame_id)
@@ -149,3 +153,31 @@ def transform_msg(pose: Pose2D, stamp_s: float, parent: str, child: str) -> Any:
     result.transform.rotation.z = math.sin(pose.yaw_rad / 2)
     result.transform.rotation.w = math.cos(pose.yaw_rad / 2)
     return result
+
+
+def occupancy_grid_msg(grid: OccupancyMap, stamp_s: float, frame_id: str = "map") -> Any:
+    """A nav_msgs/OccupancyGrid of the map (cells 100, 0 or -1, row-major from the origin)."""
+    result = message_class("nav_msgs/OccupancyGrid")()
+    result.header = header(stamp_s, frame_id)
+    result.info.map_load_time = ros_time(stamp_s)
+    result.info.resolution = grid.resolution_m
+    result.info.width, result.info.height = grid.width_cells, grid.height_cells
+    result.info.origin.position.x, result.info.origin.position.y = grid.origin_x_m, grid.origin_y_m
+    result.info.origin.orientation.w = 1.0
+    result.data = grid.to_int8()
+    return result
+
+
+def occupancy_map_of(message: Any) -> OccupancyMap:
+    """The map of a nav_msgs/OccupancyGrid (PnavError naming the problem for one pnav cannot use)."""
+    info = message.info
+    origin = pose_of(info.origin)
+    return OccupancyMap.from_int8(
+        np.asarray(message.data, dtype=np.int8),
+        int(info.width),
+        int(info.height),
+        float(info.resolution),
+        origin.x_m,
+        origin.y_m,
+        origin.yaw_rad,
+    )

@@ -1,0 +1,67 @@
+"""Test peer: pnav's robot side of the ROS 1 wire (pnav.ros.ros1.robot) as a small robot: it drives a
+straight line at 0.2 m/s and publishes, at argv[1] Hz for argv[2] cycles, the scan, odometry, tf,
+particles, both plans, and once the map; it serves amcl's and move_base's dynamic_reconfigure parameters
+and prints each configuration they take ({"settings": role, "config": {...}}) and each /yolo_wait.
+Prints {"ready": true} once on the graph, {"done": n} at the end; stays until stdin closes."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+
+from pnav.agent.planner.grid import OccupancyMap
+from pnav.agent.types import LaserScan, Odometry, ParticleCloud, Plan
+from pnav.geometry import Pose2D, Twist
+from pnav.ros.ros1.names import Ros1Options
+from pnav.ros.ros1.node import Ros1Node
+from pnav.ros.ros1.robot import Ros1RobotSide
+
+
+def emit(record: object) -> None:
+    print(json.dumps(record), flush=True)
+
+
+def main() -> int:
+    rate_hz, cycles = float(sys.argv[1]), int(sys.argv[2])
+    node = Ros1Node.get("virtual_robot")
+    robot = Ros1RobotSide(
+        Ros1Options(),
+        node,
+        on_settings=lambda role, config: emit({"settings": role, "config": dict(config)}),
+        on_yolo_wait=lambda ms: emit({"yolo_wait": ms}),
+    )
+    robot.open()
+    emit({"ready": True})
+    rospy = node.rospy
+    grid = np.zeros((40, 60), dtype=bool)
+    grid[0, :] = grid[-1, :] = True
+    robot.occupancy_map(OccupancyMap(grid, np.zeros_like(grid), 0.05, -1.0, -1.0), rospy.get_time())
+    period_s = 1.0 / rate_hz
+    next_s = time.monotonic()
+    for cycle in range(cycles):
+        stamp_s = rospy.get_time()
+        x_m = 0.2 * cycle * period_s
+        pose = Pose2D(x_m, 0.0, 0.0)
+        ranges = np.full(360, 2.0 - 0.01 * cycle)
+        robot.scan(LaserScan(stamp_s, -np.pi, 2 * np.pi / 360, ranges, 0.12, 3.5), stamp_s)
+        robot.odometry(Odometry(stamp_s, pose, Twist(0.2, 0.0, 0.0)), stamp_s)
+        robot.transforms(Pose2D(0.1, 0.0, 0.0), pose, stamp_s)
+        xs = x_m + 0.1 + np.array([-0.05, 0.0, 0.05])
+        robot.particles(ParticleCloud(stamp_s, xs, np.zeros(3), np.zeros(3)), stamp_s)
+        robot.plan(Plan(stamp_s, "global", np.array([x_m, 2.0]), np.array([0.0, 0.0])), stamp_s)
+        robot.plan(Plan(stamp_s, "local", np.array([x_m, x_m + 0.3]), np.array([0.0, 0.0])), stamp_s)
+        next_s += period_s
+        time.sleep(max(0.0, next_s - time.monotonic()))
+    emit({"done": cycles})
+    for _ in sys.stdin:
+        pass
+    robot.close()
+    node.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
