@@ -1,7 +1,8 @@
 """ROS 1 figures: what pnav's ros1 inputs cost per message, and the latencies on a real graph.
 
-- Decode and conversion of raw messages (what the subscriber callback does per message, rospy's
-  deserialize_numpy plus pnav's conversion): a 360-beam LaserScan and amcl's PoseArray of 3000 particles.
+- Decode and conversion of raw messages (what the subscriber callback does per message: rospy's
+  deserialize_numpy plus pnav's conversion for a 360-beam LaserScan; amcl's PoseArray of 3000 particles
+  read as one numpy view of its bytes).
 - On a private roscore (loopback), in one process: odometry from the robot's side (pnav.ros.ros1.robot) to
   pnav's ros1 inputs, from publish() to the event out of poll() (polled in a tight loop); and a
   dynamic_reconfigure set, from apply() to the server's confirmation (dynamic_reconfigure's own Server).
@@ -35,11 +36,13 @@ def _raw(message: Any) -> bytes:
 
 
 def _decode_rate(role: str, ros_type: str, raw: bytes, count: int) -> float:
-    from pnav.ros.ros1.convert import decode, to_typed
+    """Messages per second through the conversion the ros1 inputs' callback runs for `role`."""
+    from pnav.ros.ros1.inputs import Ros1Inputs
 
+    convert = Ros1Inputs().converters()[role]
     started = time.perf_counter()
     for index in range(count):
-        to_typed(role, ros_type, decode(ros_type, raw), float(index))
+        convert(ros_type, raw, float(index))
     return count / (time.perf_counter() - started)
 
 
@@ -63,9 +66,9 @@ def _conversions() -> list[dict[str, Any]]:
         },
         {
             "name": "ros1 PoseArray (3000 particles) decode + convert",
-            "value": _decode_rate("particles", "geometry_msgs/PoseArray", cloud_raw, MESSAGES // 20),
+            "value": _decode_rate("particles", "geometry_msgs/PoseArray", cloud_raw, MESSAGES),
             "unit": "msg/s",
-            "target": ">= 20",
+            "target": ">= 500",
             "note": "amcl publishes on each filter update (a few per second)",
         },
     ]

@@ -19,7 +19,7 @@ import numpy as np
 
 from pnav.agent.bag_inputs import Input, _pose, _twist, to_input
 from pnav.agent.planner.grid import OccupancyMap
-from pnav.agent.types import LaserScan
+from pnav.agent.types import FloatArray, LaserScan, ParticleCloud
 from pnav.errors import PnavError
 from pnav.geometry import Pose2D, Twist
 from pnav.ros.ros1 import ros1_module
@@ -64,6 +64,12 @@ def decode(ros_type: str, raw: bytes) -> Any:
     message = message_class(ros_type)()
     message.deserialize_numpy(raw, np)
     return message
+
+
+def particle_cloud_of_raw(raw: bytes, stamp_s: float) -> ParticleCloud:
+    """amcl's particles (a serialized geometry_msgs/PoseArray) as a ParticleCloud, without decoding poses."""
+    x_m, y_m, yaw_rad = pose_array_of_raw(raw)
+    return ParticleCloud(stamp_s, x_m, y_m, yaw_rad)
 
 
 def to_typed(role: str, ros_type: str, message: Any, stamp_s: float) -> Input:
@@ -181,3 +187,31 @@ def occupancy_map_of(message: Any) -> OccupancyMap:
         origin.y_m,
         origin.yaw_rad,
     )
+
+
+def _after_header(raw: bytes) -> int:
+    """The offset of the first field after a serialized std_msgs/Header (seq, stamp, frame_id)."""
+    if len(raw) < 16:
+        raise PnavError(f"a stamped message of {len(raw)} bytes is too short for its header")
+    (frame_len,) = struct.unpack_from("<I", raw, 12)
+    return 16 + int(frame_len)
+
+
+def pose_array_of_raw(raw: bytes) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x, y and yaw of every pose of a serialized geometry_msgs/PoseArray, read as one numpy view.
+
+    amcl's cloud of thousands of poses arrives several times a second; decoding it pose by pose in Python
+    costs about 10 ms each (bench_ros1), this about 0.1 ms. The layout is fixed by the message definition:
+    Header, then uint32 count, then count x (position x, y, z, orientation x, y, z, w) float64."""
+    offset = _after_header(raw)
+    if len(raw) < offset + 4:
+        raise PnavError("a geometry_msgs/PoseArray ends before its pose count")
+    (count,) = struct.unpack_from("<I", raw, offset)
+    if len(raw) != offset + 4 + 56 * count:
+        raise PnavError(
+            f"a geometry_msgs/PoseArray of {count} poses has {len(raw)} bytes, not {offset + 4 + 56 * count}"
+        )
+    poses = np.frombuffer(raw, dtype="<f8", count=7 * count, offset=offset + 4).reshape(count, 7)
+    qx, qy, qz, qw = poses[:, 3], poses[:, 4], poses[:, 5], poses[:, 6]
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return poses[:, 0].astype(np.float64), poses[:, 1].astype(np.float64), yaw.astype(np.float64)

@@ -27,7 +27,7 @@ from typing import Any
 from pnav.agent.bag_inputs import Input
 from pnav.clock import Clock, MonotonicClock
 from pnav.errors import PnavError
-from pnav.ros.ros1.convert import BAG_ROLES, decode, header_stamp_s, to_typed
+from pnav.ros.ros1.convert import BAG_ROLES, decode, header_stamp_s, particle_cloud_of_raw, to_typed
 from pnav.ros.ros1.names import HEADERLESS_TYPES, INPUT_ROLES, RECONFIGURE_KNOBS, Ros1Options
 from pnav.ros.ros1.node import Ros1Node
 from pnav.ros.ros1.outputs import Ros1Outputs
@@ -72,13 +72,15 @@ class Ros1Inputs:
         """From the OPTIONS of `ros1:OPTIONS`."""
         return cls(Ros1Options.parse(options), clock)
 
-    def converters(self) -> dict[str, Callable[[str, Any, float], Input]]:
-        """The roles this source turns into events, each with its conversion (ROS type, message, stamp)."""
+    def converters(self) -> dict[str, Callable[[str, bytes, float], Input]]:
+        """The roles this source turns into events, each with its conversion (ROS type, raw bytes, stamp)."""
 
-        def typed(role: str) -> Callable[[str, Any, float], Input]:
-            return lambda ros_type, message, stamp_s: to_typed(role, ros_type, message, stamp_s)
+        def decoded(role: str) -> Callable[[str, bytes, float], Input]:
+            return lambda ros_type, raw, stamp_s: to_typed(role, ros_type, decode(ros_type, raw), stamp_s)
 
-        return {role: typed(role) for role in BAG_ROLES}
+        table = {role: decoded(role) for role in BAG_ROLES}
+        table["particles"] = lambda _ros_type, raw, stamp_s: particle_cloud_of_raw(raw, stamp_s)
+        return table
 
     def open(self) -> None:
         node = Ros1Node.get(self.options.node_name, master_wait_s=self.options.master_wait_s)
@@ -112,7 +114,7 @@ class Ros1Inputs:
             print(f"pnav: {message}", file=sys.stderr)
 
     def _callback(
-        self, role: str, topic: str, convert: Callable[[str, Any, float], Input]
+        self, role: str, topic: str, convert: Callable[[str, bytes, float], Input]
     ) -> Callable[[Any], None]:
         accepted = INPUT_ROLES[role][1]
         counters = self.counters[role]
@@ -170,7 +172,7 @@ class Ros1Inputs:
                         self._last_header_s[role] = header_s
                         stamp_s = arrived_s - max(0.0, ros_now_s - header_s)
             try:
-                event = convert(ros_type, decode(ros_type, message._buff), stamp_s)
+                event = convert(ros_type, message._buff, stamp_s)
             except Exception as error:  # a malformed message loses itself, never the stream
                 with self._lock:
                     counters.undecodable += 1
