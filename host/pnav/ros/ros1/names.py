@@ -24,7 +24,11 @@ INPUT_ROLES: dict[str, tuple[str, tuple[str, ...]]] = {
     "map": ("/map", ("nav_msgs/OccupancyGrid",)),
     "goal": ("/move_base_simple/goal", ("geometry_msgs/PoseStamped",)),
     "waypoints": ("/pnav/waypoints", ("geometry_msgs/PoseArray",)),
-    "camera": ("/camera/rgb/image_raw", ("sensor_msgs/Image", "sensor_msgs/CompressedImage")),
+    # One CameraInfo per frame, stamped as the image: the frame's time without its megabyte of pixels.
+    "camera": (
+        "/camera/rgb/camera_info",
+        ("sensor_msgs/CameraInfo", "sensor_msgs/Image", "sensor_msgs/CompressedImage"),
+    ),
     "people": ("/people", ("geometry_msgs/PoseArray",)),
 }
 ROLES = tuple(INPUT_ROLES)

@@ -61,7 +61,7 @@ class Ros1RobotSide:
             ("local_plan", "nav_msgs/Path", False),
             ("map", "nav_msgs/OccupancyGrid", True),
             ("waypoints", "geometry_msgs/PoseArray", True),
-            ("camera", "sensor_msgs/Image", False),
+            ("camera", "sensor_msgs/CameraInfo", False),
             ("people", "geometry_msgs/PoseArray", False),
         ):
             if topics.get(role):
@@ -161,11 +161,12 @@ class Ros1RobotSide:
     def waypoints(self, waypoints: Sequence[Pose2D], stamp_s: float) -> None:
         self._publish("waypoints", convert.pose_array_msg(list(waypoints), stamp_s, FRAMES["map"]))
 
-    def camera_frame(self, stamp_s: float) -> None:
-        """A camera frame's header (an empty image: pnav reads only when a frame was taken)."""
-        image = convert.message_class("sensor_msgs/Image")()
-        image.header = convert.header(stamp_s, "camera_rgb_optical_frame")
-        self._publish("camera", image)
+    def camera_frame(self, stamp_s: float, width: int = 640, height: int = 480) -> None:
+        """A camera frame's CameraInfo (what a camera driver publishes beside each image)."""
+        info = convert.message_class("sensor_msgs/CameraInfo")()
+        info.header = convert.header(stamp_s, "camera_rgb_optical_frame")
+        info.width, info.height = width, height
+        self._publish("camera", info)
 
     def people(self, people: Sequence[tuple[float, float, float]], stamp_s: float) -> None:
         poses = [Pose2D(x_m, y_m, 0.0) for x_m, y_m, _ in people]
