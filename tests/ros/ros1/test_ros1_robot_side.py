@@ -41,7 +41,8 @@ def test_rosbag_records_the_robot_side_and_rosbags_reads_it(ros_graph: RosGraph,
     wait_until(
         lambda: all(subscribed(ros_graph, t, "/record") for t in TOPICS), WAIT_S, "rosbag to subscribe"
     )
-    robot = ros_graph.ready_peer("robot_side_peer.py", "10", "50")
+    roles = "scan,odom,tf,particles,global_plan,local_plan,map"
+    robot = ros_graph.ready_peer("robot_side_peer.py", "10", "50", roles)  # starts once rosbag is connected
     robot.wait_line(lambda line: '"done"' in line, WAIT_S * 2, "the robot's 50 cycles")
     assert recorder.stop(signal.SIGINT) == 0  # SIGINT to its own session: rosbag closes the bag and exits
     assert bag.exists() and not bag.with_suffix(".bag.active").exists()
@@ -60,15 +61,15 @@ def test_rosbag_records_the_robot_side_and_rosbags_reads_it(ros_graph: RosGraph,
         "/move_base/DWAPlannerROS/local_plan": "nav_msgs/msg/Path",
         "/map": "nav_msgs/msg/OccupancyGrid",
     }
-    assert counts["/map"] == 1 and counts["/scan"] >= 45 and counts["/odom"] == counts["/scan"]
+    assert counts["/map"] == 1 and counts["/scan"] == counts["/odom"] == counts["/particlecloud"] == 50
 
     with BagInputs(bag) as inputs:
         messages = [m for m in inputs.messages() if m.role in ("scan", "odom")]
     scans = [m.value for m in messages if m.role == "scan"]
     odometry = [m.value for m in messages if m.role == "odom"]
-    first_cycle = round((2.0 - float(scans[0].ranges_m[0])) / 0.01)  # the robot's cycle of the first scan
+    assert len(scans) == 50 and len(scans[0].ranges_m) == 360
+    assert np.allclose(scans[0].ranges_m, 2.0, atol=1e-6)
     assert np.allclose(scans[-1].ranges_m, 2.0 - 0.01 * 49, atol=1e-6)
-    assert len(scans[0].ranges_m) == 360 and first_cycle + len(scans) == 50
     assert np.isclose(odometry[-1].pose.x_m, 0.2 * 49 * 0.1) and odometry[-1].twist.linear_x_m_s == 0.2
 
 

@@ -18,6 +18,15 @@ from dynamic_reconfigure.srv import Reconfigure
 
 from pnav.ros.ros1.reconfigure import AMCL_PARAMETERS, MOVE_BASE_PARAMETERS, config_type
 
+EMIT_LOCK = threading.Lock()
+
+
+def emit(record: object) -> None:
+    """One whole line per record (the servers' callbacks run on threads of their own)."""
+    with EMIT_LOCK:
+        sys.stdout.write(json.dumps(record) + "\n")
+        sys.stdout.flush()
+
 
 def main() -> int:
     mode = sys.argv[1] if len(sys.argv) > 1 else "serve"
@@ -27,7 +36,7 @@ def main() -> int:
     if mode == "hang":
 
         def never(_request: Any) -> Any:
-            print(json.dumps({"hung_call": True}), flush=True)
+            emit({"hung_call": True})
             released.wait()
             raise rospy.ServiceException("released")
 
@@ -37,11 +46,11 @@ def main() -> int:
 
             def taken(config: Any, level: int, node: str = node) -> Any:
                 values = {key: config[key] for key in config if key != "groups"}
-                print(json.dumps({"node": node, "config": values}), flush=True)
+                emit({"node": node, "config": values})
                 return config
 
             keep.append(Server(config_type(parameters), taken, namespace=node))
-    print(json.dumps({"ready": True}), flush=True)
+    emit({"ready": True})
     for line in sys.stdin:
         if line.strip() == "release":
             released.set()

@@ -1,5 +1,6 @@
 """Test peer: pnav's robot side of the ROS 1 wire (pnav.ros.ros1.robot) as a small robot: it drives a
-straight line at 0.2 m/s and publishes, at argv[1] Hz for argv[2] cycles, the scan, odometry, tf,
+straight line at 0.2 m/s and publishes, at argv[1] Hz for argv[2] cycles (once every role listed in
+argv[3], comma-separated, has a subscriber), the scan, odometry, tf,
 particles, both plans, and once the map; it serves amcl's and move_base's dynamic_reconfigure parameters
 and prints each configuration they take ({"settings": role, "config": {...}}) and each /yolo_wait.
 Prints {"ready": true} once on the graph, {"done": n} at the end; stays until stdin closes."""
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 
 import numpy as np
@@ -19,13 +21,19 @@ from pnav.ros.ros1.names import Ros1Options
 from pnav.ros.ros1.node import Ros1Node
 from pnav.ros.ros1.robot import Ros1RobotSide
 
+EMIT_LOCK = threading.Lock()
+
 
 def emit(record: object) -> None:
-    print(json.dumps(record), flush=True)
+    """One whole line per record (the servers' callbacks run on threads of their own)."""
+    with EMIT_LOCK:
+        sys.stdout.write(json.dumps(record) + "\n")
+        sys.stdout.flush()
 
 
 def main() -> int:
     rate_hz, cycles = float(sys.argv[1]), int(sys.argv[2])
+    wait_for = sys.argv[3].split(",") if len(sys.argv) > 3 else []  # roles whose subscriber must be there
     node = Ros1Node.get("virtual_robot")
     robot = Ros1RobotSide(
         Ros1Options(),
@@ -39,6 +47,12 @@ def main() -> int:
     grid = np.zeros((40, 60), dtype=bool)
     grid[0, :] = grid[-1, :] = True
     robot.occupancy_map(OccupancyMap(grid, np.zeros_like(grid), 0.05, -1.0, -1.0), rospy.get_time())
+    deadline = time.monotonic() + 30.0
+    while any(robot.publishers[role].get_num_connections() == 0 for role in wait_for):
+        if time.monotonic() > deadline:
+            emit({"error": f"no subscriber on {wait_for} within 30 s"})
+            return 1
+        time.sleep(0.02)
     period_s = 1.0 / rate_hz
     next_s = time.monotonic()
     for cycle in range(cycles):
