@@ -30,7 +30,7 @@ from pnav.errors import PnavError
 from pnav.ros.ros1.convert import BAG_ROLES, decode, header_stamp_s, particle_cloud_of_raw, to_typed
 from pnav.ros.ros1.names import HEADERLESS_TYPES, INPUT_ROLES, RECONFIGURE_KNOBS, Ros1Options
 from pnav.ros.ros1.node import Ros1Node
-from pnav.ros.ros1.outputs import Ros1Outputs
+from pnav.ros.ros1.outputs import Ros1Outputs, Ros1Sink
 from pnav.ros.ros1.reconfigure import ReconfigureClient
 
 FUTURE_TOLERANCE_S = 0.05
@@ -201,6 +201,13 @@ class Ros1Inputs:
         return [event for _, _, event in items]
 
     @property
+    def sink(self) -> Ros1Sink:
+        """The agent's records to the graph (monitors, decisions, board power): one more recording sink."""
+        if self.outputs is None:
+            raise PnavError("the ros1 inputs are not open", "open() them before taking their sink")
+        return Ros1Sink(self.outputs)
+
+    @property
     def master_online(self) -> bool:
         return self.node is not None and self.node.online
 
@@ -231,3 +238,8 @@ class Ros1Inputs:
         if self.node is not None:
             self.node.flush_params(1.0)
             self.node.close()
+
+
+def ros1_inputs_factory(argument: str, context: Any) -> Ros1Inputs:
+    """`ros1[:OPTIONS]` in the agent's inputs registry (context: pnav.agent.inputs.InputContext)."""
+    return Ros1Inputs.from_spec(argument, context.clock)

@@ -83,8 +83,8 @@ class Ros1Outputs:
                 continue
             self.publish(name, value, stamp_s)
 
-    def publish_decision(self, decision: Any) -> None:
-        """A coordinator Decision (pnav.agent.coordinator.Decision): its mode, clocks and parameters."""
+    def publish_decision(self, decision: Any, stamp_s: float | None = None) -> None:
+        """A coordinator Decision (or the agent's DecisionRecord of it): its mode, clocks and parameters."""
         self.publish_many(
             {
                 "mode": getattr(decision.mode, "value", str(decision.mode)),
@@ -98,10 +98,52 @@ class Ros1Outputs:
                 "predicted_power": decision.predicted_power_w,
                 "reason": decision.reason,
             },
-            decision.stamp_s,
+            decision.stamp_s if stamp_s is None else stamp_s,
+        )
+
+    def publish_monitors(self, record: Any, stamp_s: float) -> None:
+        """The agent's monitors at one scan (its MonitorRecord): the paper's parameters and the TTC window."""
+        self.publish_many(
+            {
+                "amcl_confidence": record.confidence_ratio,
+                "fov_overlap": record.fov_overlap,
+                "dwa_status": record.plan_status,
+                "time_to_collision": record.ttc_s,
+                "ttc_window": record.ttc_window_s,
+            },
+            stamp_s,
         )
 
     def close(self) -> None:
         for publisher, _ in self._publishers.values():
             publisher.unregister()
         self._publishers.clear()
+
+
+class Ros1Sink:
+    """The ROS 1 graph as one more sink of the agent's records (beside the bag and the rrd): monitors,
+    decisions and the board's total power go out as topics; every other record is not the graph's."""
+
+    def __init__(self, outputs: Ros1Outputs) -> None:
+        self.outputs = outputs
+
+    def monitors(self, stamp_ns: int, header_ns: int, record: Any) -> None:
+        self.outputs.publish_monitors(record, header_ns * 1e-9)
+
+    def decision(self, stamp_ns: int, header_ns: int, record: Any) -> None:
+        self.outputs.publish_decision(record, header_ns * 1e-9)
+
+    def power(self, stamp_ns: int, sample: Any, snapshot: Any) -> None:
+        total_w = getattr(snapshot, "total_power_w", None)
+        if total_w is not None and not getattr(snapshot, "stale", False):
+            self.outputs.publish("board_power", float(total_w), stamp_ns * 1e-9)
+
+    def _not_published(self, *args: Any, **kwargs: Any) -> None:
+        """Records the graph has from their own publishers (inputs) or that are the recording's own."""
+
+    relays = fault = link_stats = jetson = jetson_clocks = command = drive_feedback = _not_published
+    scan = odometry = particles = plan = occupancy_map = goals = detections = _not_published
+    event = checkpoint = _not_published
+
+    def close(self) -> None:
+        """The outputs close with the inputs that own them."""
