@@ -4,11 +4,14 @@ line naming the fix. The `ros1:OPTIONS` spec."""
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
-from ros1_graph import ros1_installable
+from ros1_graph import PEERS, free_port, ros1_installable, ros1_missing
 
 from pnav.errors import PnavError
 from pnav.ros.ros1.names import INPUT_ROLES, Ros1Options
@@ -95,3 +98,26 @@ def test_bad_options_are_one_line_errors(text: str, problem: str) -> None:
     with pytest.raises(PnavError, match=problem) as error:
         Ros1Options.parse(text)
     assert "\n" not in str(error.value) and error.value.fix
+
+
+def test_no_master_is_one_line_naming_the_address(tmp_path: Path) -> None:
+    """GIVEN no master at ROS_MASTER_URI WHEN pnav's ros1 inputs open THEN one line names the address,
+    ROS_MASTER_URI and roscore, within master_wait."""
+    missing = ros1_missing()
+    if missing:
+        pytest.skip(missing)
+    uri = f"http://127.0.0.1:{free_port()}"
+    env = {**os.environ, "ROS_MASTER_URI": uri, "ROS_IP": "127.0.0.1", "ROS_HOME": str(tmp_path)}
+    result = subprocess.run(
+        [sys.executable, str(PEERS / "pnav_inputs_node.py"), "master_wait=0.5"],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=60,
+        env=env,
+        stdin=subprocess.DEVNULL,
+    )
+    assert result.returncode == 2
+    (line,) = [json.loads(text)["open_error"] for text in result.stdout.splitlines() if "open_error" in text]
+    assert f"no ROS master answers at {uri} (ROS_MASTER_URI) within 0.5 s" in line
+    assert "start roscore" in line and "\n" not in line
