@@ -202,10 +202,9 @@ class Ros1Inputs:
 
     @property
     def sink(self) -> Ros1Sink:
-        """The agent's records to the graph (monitors, decisions, board power): one more recording sink."""
-        if self.outputs is None:
-            raise PnavError("the ros1 inputs are not open", "open() them before taking their sink")
-        return Ros1Sink(self.outputs)
+        """The agent's records to the graph (monitors, decisions, board power): one more recording sink,
+        publishing once these inputs are open."""
+        return Ros1Sink(self)
 
     @property
     def master_online(self) -> bool:

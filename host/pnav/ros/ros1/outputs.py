@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Protocol
 
 from pnav.errors import PnavError
 from pnav.ros.ros1.convert import message_class
@@ -120,23 +120,32 @@ class Ros1Outputs:
         self._publishers.clear()
 
 
+class HasOutputs(Protocol):
+    outputs: Ros1Outputs | None
+
+
 class Ros1Sink:
     """The ROS 1 graph as one more sink of the agent's records (beside the bag and the rrd): monitors,
-    decisions and the board's total power go out as topics; every other record is not the graph's."""
+    decisions and the board's total power go out as topics; every other record is not the graph's.
 
-    def __init__(self, outputs: Ros1Outputs) -> None:
-        self.outputs = outputs
+    It publishes through the outputs of `owner` (the ros1 inputs) once they are open: the agent opens its
+    recording before its inputs, and records before that have no graph to go to."""
+
+    def __init__(self, owner: HasOutputs) -> None:
+        self.owner = owner
 
     def monitors(self, stamp_ns: int, header_ns: int, record: Any) -> None:
-        self.outputs.publish_monitors(record, header_ns * 1e-9)
+        if self.owner.outputs is not None:
+            self.owner.outputs.publish_monitors(record, header_ns * 1e-9)
 
     def decision(self, stamp_ns: int, header_ns: int, record: Any) -> None:
-        self.outputs.publish_decision(record, header_ns * 1e-9)
+        if self.owner.outputs is not None:
+            self.owner.outputs.publish_decision(record, header_ns * 1e-9)
 
     def power(self, stamp_ns: int, sample: Any, snapshot: Any) -> None:
         total_w = getattr(snapshot, "total_power_w", None)
-        if total_w is not None and not getattr(snapshot, "stale", False):
-            self.outputs.publish("board_power", float(total_w), stamp_ns * 1e-9)
+        if self.owner.outputs is not None and total_w is not None and not getattr(snapshot, "stale", False):
+            self.owner.outputs.publish("board_power", float(total_w), stamp_ns * 1e-9)
 
     def _not_published(self, *args: Any, **kwargs: Any) -> None:
         """Records the graph has from their own publishers (inputs) or that are the recording's own."""
