@@ -55,3 +55,19 @@ def test_rostopic_sees_the_paper_topics_at_their_rate(ros_graph: RosGraph) -> No
     assert (
         ros_graph.run(ros_graph.tool("rosparam", "get", "/pnav/time_to_collision")).stdout.strip() == "3.25"
     )
+
+
+def test_an_infinite_time_to_collision_reaches_the_topic_and_the_parameter(ros_graph: RosGraph) -> None:
+    """GIVEN nothing within the TTC horizon (inf) WHEN pnav publishes it THEN rostopic echo and rosparam get
+    show inf (rosparam in YAML: .inf; the paper's range is [0, inf))."""
+    node = ros_graph.inputs_node()
+    node.send({"op": "stream", "values": {"time_to_collision": float("inf")}, "rate_hz": 5.0, "count": 100})
+    echo = ros_graph.run(
+        ros_graph.tool("rostopic", "echo", "-n", "1", "/time_to_collision"), timeout_s=WAIT_S
+    )
+    assert "data: inf" in echo.stdout, echo.stderr
+
+    def parameter() -> str:
+        return ros_graph.run(ros_graph.tool("rosparam", "get", "/pnav/time_to_collision")).stdout.strip()
+
+    wait_until(lambda: parameter() == ".inf", WAIT_S, "/pnav/time_to_collision = .inf (YAML's infinity)")

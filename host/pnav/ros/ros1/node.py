@@ -28,6 +28,7 @@ from pnav.ros.ros1 import ros1_module
 
 DEFAULT_MASTER_URI = "http://localhost:11311"
 PROBE_TIMEOUT_S = 0.5
+MIN_WATCH_PERIOD_S = 0.05
 MASTER_FIX = "start roscore (or the robot's launch file), or set ROS_MASTER_URI to the robot's master"
 
 
@@ -158,8 +159,8 @@ class Ros1Node:
             with self._lock:
                 if self._stop:
                     return
-                if not self._pending_params or not self._online:
-                    self._wake.wait(self.probe_period_s)
+                # A probe per period; queued parameters wake it sooner, but never more than every 50 ms.
+                self._wake.wait(self.probe_period_s if not self._pending_params else MIN_WATCH_PERIOD_S)
                 if self._stop:
                     return
             self._probe()
@@ -224,6 +225,10 @@ class Ros1Node:
                 proxy.setParam(caller, name, value)
             except (OSError, xmlrpc.client.Error):
                 break  # the master went away: the probe notices, the rest waits
+            except TypeError as error:  # a value XML-RPC cannot carry: said once, never retried
+                print(f"pnav: parameter {name} = {value!r} cannot be written ({error})", file=sys.stderr)
+                with self._lock:
+                    self._owned_params.pop(name, None)
             written.append(name)
         with self._lock:
             for name in written:
