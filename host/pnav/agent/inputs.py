@@ -180,7 +180,10 @@ class RobotInputs(abc.ABC):
 
 InputsFactory = Callable[[str, InputContext], RobotInputs]
 # Built-in kinds: "module:factory", imported only when asked for.
-BUILTIN_INPUTS: dict[str, str] = {"bag": "pnav.agent.inputs:bag_inputs_factory"}
+BUILTIN_INPUTS: dict[str, str] = {
+    "bag": "pnav.agent.inputs:bag_inputs_factory",
+    "ros1": "pnav.ros.ros1.inputs:ros1_inputs_factory",
+}
 SPEC_FIX = (
     "give bag:PATH (a recorded ROS 1 or ROS 2 bag), or a kind an installed distribution provides "
     "(pnav-sim: sim:SOCKET; ROS: ros1, ros2)"

@@ -679,6 +679,15 @@ class Agent:
             self._warn(f"inputs: {error} (runs without: [agent] optional lists inputs)")
             return
         self.inputs = inputs
+        # A source on a live graph (ros1) publishes the agent's records there: its sink joins the recording.
+        sink = getattr(inputs, "sink", None)
+        if sink is not None:
+            from pnav.recording import Recorder
+
+            if self.recorder is None:
+                self.recorder = Recorder([sink])
+            else:
+                self.recorder.sinks.append(sink)
 
     def _open_board(self) -> None:
         from pnav.board_profile import board_profile

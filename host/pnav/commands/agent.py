@@ -43,10 +43,18 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--policy", choices=POLICY_CHOICES, help="who sets the clocks and knobs (default: [coordinator.dvfs])"
     )
-    parser.add_argument(
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
         "--inputs",
         metavar="SPEC",
         help="the robot's inputs: bag:PATH, sim:SOCKET (pnav-sim), ros1, ros2, none ([agent] inputs)",
+    )
+    source.add_argument(
+        "--ros1",
+        nargs="?",
+        const="",
+        metavar="OPTIONS",
+        help="the robot's inputs from a ROS 1 graph (ROS_MASTER_URI): --inputs ros1[:OPTIONS] (docs/ros.md)",
     )
     parser.add_argument(
         "--jetson",
@@ -97,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         can=args.can,
         dvfs=args.dvfs,
         policy=args.policy,
-        inputs=args.inputs,
+        inputs=args.inputs if args.ros1 is None else f"ros1:{args.ros1}",
         jetson=args.jetson,
         record=record,
         rrd=None if args.rrd is None else Path(args.rrd),
