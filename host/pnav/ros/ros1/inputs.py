@@ -24,10 +24,28 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from pnav.agent.bag_inputs import Input
+from pnav.agent.inputs import (
+    CameraFrame,
+    Detections,
+    Goals,
+    InputEvent,
+    MapUpdate,
+    NavigationSettings,
+    RobotInputs,
+)
 from pnav.clock import Clock, MonotonicClock
 from pnav.errors import PnavError
-from pnav.ros.ros1.convert import BAG_ROLES, decode, header_stamp_s, particle_cloud_of_raw, to_typed
+from pnav.geometry import Pose2D
+from pnav.ros.ros1.convert import (
+    BAG_ROLES,
+    decode,
+    header_stamp_s,
+    occupancy_map_of,
+    particle_cloud_of_raw,
+    pose_array_of_raw,
+    pose_of,
+    to_typed,
+)
 from pnav.ros.ros1.names import HEADERLESS_TYPES, INPUT_ROLES, RECONFIGURE_KNOBS, Ros1Options
 from pnav.ros.ros1.node import Ros1Node
 from pnav.ros.ros1.outputs import Ros1Outputs, Ros1Sink
@@ -49,8 +67,10 @@ class RoleCounters:
     dropped: int = 0
 
 
-class Ros1Inputs:
+class Ros1Inputs(RobotInputs):
     """The robot's navigation side over ROS 1 (open, poll, apply, close), and the agent's outputs."""
+
+    name = "ros1"
 
     def __init__(self, options: Ros1Options | None = None, clock: Clock | None = None) -> None:
         self.options = options or Ros1Options()
@@ -60,7 +80,7 @@ class Ros1Inputs:
         self.clients: dict[str, ReconfigureClient] = {}
         self.counters = {role: RoleCounters() for role in INPUT_ROLES}
         self._lock = threading.Lock()
-        self._queues: dict[str, deque[tuple[float, int, Input]]] = {}
+        self._queues: dict[str, deque[tuple[float, int, InputEvent]]] = {}
         self._last_header_s: dict[str, float] = {}
         self._errors: list[PnavError] = []
         self._warned: set[tuple[str, str]] = set()
@@ -72,14 +92,35 @@ class Ros1Inputs:
         """From the OPTIONS of `ros1:OPTIONS`."""
         return cls(Ros1Options.parse(options), clock)
 
-    def converters(self) -> dict[str, Callable[[str, bytes, float], Input]]:
+    def converters(self) -> dict[str, Callable[[str, bytes, float], InputEvent]]:
         """The roles this source turns into events, each with its conversion (ROS type, raw bytes, stamp)."""
 
-        def decoded(role: str) -> Callable[[str, bytes, float], Input]:
+        def decoded(role: str) -> Callable[[str, bytes, float], InputEvent]:
             return lambda ros_type, raw, stamp_s: to_typed(role, ros_type, decode(ros_type, raw), stamp_s)
+
+        def people(raw: bytes, stamp_s: float) -> Detections:
+            x_m, y_m, _ = pose_array_of_raw(raw)
+            radius_m = self.options.person_radius_m
+            return Detections(
+                stamp_s, tuple((float(x), float(y), radius_m) for x, y in zip(x_m, y_m, strict=True))
+            )
+
+        def waypoints(raw: bytes, stamp_s: float) -> Goals:
+            x_m, y_m, yaw_rad = pose_array_of_raw(raw)
+            poses = tuple(
+                Pose2D(float(x), float(y), float(t)) for x, y, t in zip(x_m, y_m, yaw_rad, strict=True)
+            )
+            return Goals(stamp_s, poses, loop=self.options.loop_waypoints)
 
         table = {role: decoded(role) for role in BAG_ROLES}
         table["particles"] = lambda _ros_type, raw, stamp_s: particle_cloud_of_raw(raw, stamp_s)
+        table["map"] = lambda ros_type, raw, stamp_s: MapUpdate(
+            stamp_s, occupancy_map_of(decode(ros_type, raw))
+        )
+        table["goal"] = lambda ros_type, raw, stamp_s: Goals(stamp_s, (pose_of(decode(ros_type, raw).pose),))
+        table["waypoints"] = lambda _ros_type, raw, stamp_s: waypoints(raw, stamp_s)
+        table["camera"] = lambda _ros_type, _raw, stamp_s: CameraFrame(stamp_s)
+        table["people"] = lambda _ros_type, raw, stamp_s: people(raw, stamp_s)
         return table
 
     def open(self) -> None:
@@ -114,7 +155,7 @@ class Ros1Inputs:
             print(f"pnav: {message}", file=sys.stderr)
 
     def _callback(
-        self, role: str, topic: str, convert: Callable[[str, bytes, float], Input]
+        self, role: str, topic: str, convert: Callable[[str, bytes, float], InputEvent]
     ) -> Callable[[Any], None]:
         accepted = INPUT_ROLES[role][1]
         counters = self.counters[role]
@@ -189,7 +230,7 @@ class Ros1Inputs:
 
         return on_message
 
-    def poll(self, now_s: float) -> list[Input]:
+    def poll(self, now_s: float) -> list[InputEvent]:
         """Everything new since the last poll, in stamp order; raises the first wrong-type error once."""
         with self._lock:
             if self._errors:
@@ -210,7 +251,7 @@ class Ros1Inputs:
     def master_online(self) -> bool:
         return self.node is not None and self.node.online
 
-    def apply(self, settings: Any) -> bool:
+    def apply(self, settings: NavigationSettings) -> bool:
         """Send the stack the settings' knobs (never blocks); True when every server holds them already."""
         settled = True
         for knob, (server, parameter, kind) in RECONFIGURE_KNOBS.items():
@@ -233,7 +274,8 @@ class Ros1Inputs:
             subscriber.unregister()
         self._subscribers.clear()
         if self.outputs is not None:
-            self.outputs.close()
+            outputs, self.outputs = self.outputs, None  # the sink drops what comes after the close
+            outputs.close()
         if self.node is not None:
             self.node.flush_params(1.0)
             self.node.close()
