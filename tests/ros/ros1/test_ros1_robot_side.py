@@ -75,7 +75,8 @@ def test_rosbag_records_the_robot_side_and_rosbags_reads_it(ros_graph: RosGraph,
 
 def test_the_loop_closes_through_ros(ros_graph: RosGraph) -> None:
     """GIVEN the robot side and pnav's ros1 inputs on one graph WHEN the robot publishes and pnav applies
-    settings THEN pnav's events carry the robot's values, and the robot's amcl and move_base servers take
+    settings THEN pnav's events carry the robot's values (particles, plans, the map, the waypoint loop,
+    camera frames, the person as a disc of person_radius), and the robot's amcl and move_base servers take
     max_particles 800 and controller_frequency 30, and its detector gets yolo_wait 150."""
     robot = ros_graph.ready_peer("robot_side_peer.py", "10", "100")
     node = ros_graph.inputs_node()
@@ -105,3 +106,14 @@ def test_the_loop_closes_through_ros(ros_graph: RosGraph) -> None:
     assert cloud["x_m_len"] == 3 and np.isclose(cloud["x_m"][1] - cloud["x_m"][0], 0.05)
     plans = {r["kind"] for r in node.json_lines() if r.get("event") == "Plan"}
     assert plans == {"global", "local"}
+    (grid,) = [r["map"] for r in node.json_lines() if r.get("event") == "MapUpdate"]
+    assert grid["occupied"]["shape"] == [40, 60] and np.isclose(
+        grid["resolution_m"], 0.05
+    )  # float32 on the wire
+    assert (grid["origin_x_m"], grid["origin_y_m"]) == (-1.0, -1.0)
+    (goals,) = [r for r in node.json_lines() if r.get("event") == "Goals"]
+    assert [(w["x_m"], w["y_m"]) for w in goals["waypoints"]] == [(2.0, 0.0), (2.0, 1.5), (0.0, 1.5)]
+    assert goals["loop"] is True
+    assert [r for r in node.json_lines() if r.get("event") == "CameraFrame"]
+    person = [r for r in node.json_lines() if r.get("event") == "Detections"][-1]["people"]
+    assert len(person) == 1 and person[0][1:] == [0.5, 0.3]

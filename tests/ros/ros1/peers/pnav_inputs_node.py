@@ -24,22 +24,30 @@ from pnav.errors import PnavError
 from pnav.ros.ros1.inputs import Ros1Inputs
 
 
+def plain(value: Any) -> Any:
+    """A JSON-able view: arrays as their first 8 values and length, dataclasses as dicts."""
+    if isinstance(value, np.ndarray):
+        return {
+            "first": [float(v) for v in value.reshape(-1)[:8]],
+            "len": int(value.size),
+            "shape": list(value.shape),
+        }
+    if is_dataclass(value):
+        return {field.name: plain(getattr(value, field.name)) for field in fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [plain(item) for item in value]
+    if isinstance(value, (np.bool_, np.integer, np.floating)):
+        return value.item()
+    return value if isinstance(value, (int, float, str, bool)) or value is None else str(value)
+
+
 def summary(event: Any, now_s: float) -> dict[str, Any]:
-    found: dict[str, Any] = {
-        "event": type(event).__name__,
-        "stamp_s": event.stamp_s,
-        "age_s": now_s - event.stamp_s,
-    }
-    if is_dataclass(event):
-        for field in fields(event):
-            value = getattr(event, field.name)
-            if isinstance(value, np.ndarray):
-                found[field.name] = [float(v) for v in value[:8]]
-                found[f"{field.name}_len"] = len(value)
-            elif is_dataclass(value):
-                found[field.name] = {f.name: getattr(value, f.name) for f in fields(value)}
-            elif isinstance(value, (int, float, str)) or value is None:
-                found[field.name] = value
+    found: dict[str, Any] = {"event": type(event).__name__, "age_s": now_s - event.stamp_s}
+    for name, value in plain(event).items():
+        if isinstance(value, dict) and "first" in value:
+            found[name], found[f"{name}_len"] = value["first"], value["len"]
+        else:
+            found[name] = value
     return found
 
 

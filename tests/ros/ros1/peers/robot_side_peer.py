@@ -1,7 +1,8 @@
 """Test peer: pnav's robot side of the ROS 1 wire (pnav.ros.ros1.robot) as a small robot: it drives a
 straight line at 0.2 m/s and publishes, at argv[1] Hz for argv[2] cycles (once every role listed in
 argv[3], comma-separated, has a subscriber), the scan, odometry, tf,
-particles, both plans, and once the map; it serves amcl's and move_base's dynamic_reconfigure parameters
+particles, both plans, a camera frame and one person 1.5 m ahead, and once the map and a loop of
+three waypoints; it serves amcl's and move_base's dynamic_reconfigure parameters
 and prints each configuration they take ({"settings": role, "config": {...}}) and each /yolo_wait.
 Prints {"ready": true} once on the graph, {"done": n} at the end; stays until stdin closes."""
 
@@ -53,6 +54,7 @@ def main() -> int:
             emit({"error": f"no subscriber on {wait_for} within 30 s"})
             return 1
         time.sleep(0.02)
+    robot.waypoints([Pose2D(2.0, 0.0, 0.0), Pose2D(2.0, 1.5, 1.57), Pose2D(0.0, 1.5, 3.14)], rospy.get_time())
     period_s = 1.0 / rate_hz
     next_s = time.monotonic()
     for cycle in range(cycles):
@@ -67,6 +69,8 @@ def main() -> int:
         robot.particles(ParticleCloud(stamp_s, xs, np.zeros(3), np.zeros(3)), stamp_s)
         robot.plan(Plan(stamp_s, "global", np.array([x_m, 2.0]), np.array([0.0, 0.0])), stamp_s)
         robot.plan(Plan(stamp_s, "local", np.array([x_m, x_m + 0.3]), np.array([0.0, 0.0])), stamp_s)
+        robot.camera_frame(stamp_s)
+        robot.people([(x_m + 1.5, 0.5, 0.3)], stamp_s)
         next_s += period_s
         time.sleep(max(0.0, next_s - time.monotonic()))
     emit({"done": cycles})
