@@ -98,7 +98,8 @@ def rate_hz(graph: RosGraph, topic: str) -> float:
 
 @pytest.fixture
 def robot(ros_graph: RosGraph) -> Iterator[Process]:
-    process = ros_graph.ready_peer("robot_side_peer.py", str(SCAN_HZ), "100000")
+    # The walls come 5 mm nearer per scan (2.5 cm/s): the TTC falls slowly for the whole test.
+    process = ros_graph.ready_peer("robot_side_peer.py", str(SCAN_HZ), "100000", "", "0.005")
     yield process
 
 
@@ -156,7 +157,8 @@ def test_agent_keeps_running_while_the_master_is_away_and_registers_again(
     ros_graph: RosGraph, robot: Process, trained: tuple[Path, Path]
 ) -> None:
     """GIVEN pnav agent --ros1 deciding beside the stack WHEN the roscore stops THEN the agent runs on (it
-    keeps the scans it has a connection for, its status line goes on, it says the master is gone);
+    keeps reading the scans it has a connection for: its TTC goes on falling as the wall comes closer, and it
+    says the master is gone);
     WHEN the roscore returns THEN it registers again: a new rostopic gets /pnav/mode and amcl's
     max_particles is written back to the parameter server; SIGTERM ends it with exit 0."""
     agent = start_agent(ros_graph, trained)
@@ -166,7 +168,14 @@ def test_agent_keeps_running_while_the_master_is_away_and_registers_again(
     ros_graph.stop_master()
     wait_until(lambda: "is gone" in agent.stderr(), WAIT_S, "the agent to say the master is gone")
     lines_before = len(agent.stderr().splitlines())
-    wait_until(lambda: len(agent.stderr().splitlines()) >= lines_before + 3, WAIT_S, "3 more status lines")
+
+    def ttc_while_away() -> list[float]:
+        lines = agent.stderr().splitlines()[lines_before:]
+        return [float(m) for line in lines for m in re.findall(r"\| ttc ([0-9.]+) s", line)]
+
+    # The scans still come over the connection made before: the TTC (the robot's wall coming closer) moves.
+    wait_until(lambda: len(set(ttc_while_away())) >= 3, WAIT_S, "3 different TTCs while the master is away")
+    assert ttc_while_away()[-1] < ttc_while_away()[0]
     assert agent.popen.poll() is None
 
     ros_graph.start_master()

@@ -1,6 +1,6 @@
 """Test peer: pnav's robot side of the ROS 1 wire (pnav.ros.ros1.robot) as a small robot: it drives a
 straight line at 0.2 m/s and publishes, at argv[1] Hz for argv[2] cycles (once every role listed in
-argv[3], comma-separated, has a subscriber), the scan, odometry, tf,
+argv[3], comma-separated, has a subscriber; the walls argv[4] m nearer each cycle), the scan, odometry, tf,
 particles, both plans, a camera frame and one person 1.5 m ahead, and once the map and a loop of
 three waypoints; it serves amcl's and move_base's dynamic_reconfigure parameters
 and prints each configuration they take ({"settings": role, "config": {...}}) and each /yolo_wait.
@@ -34,7 +34,8 @@ def emit(record: object) -> None:
 
 def main() -> int:
     rate_hz, cycles = float(sys.argv[1]), int(sys.argv[2])
-    wait_for = sys.argv[3].split(",") if len(sys.argv) > 3 else []  # roles whose subscriber must be there
+    wait_for = sys.argv[3].split(",") if len(sys.argv) > 3 and sys.argv[3] else []  # roles to wait for
+    closing_m = float(sys.argv[4]) if len(sys.argv) > 4 else 0.01  # how much nearer the walls come per cycle
     node = Ros1Node.get("virtual_robot")
     robot = Ros1RobotSide(
         Ros1Options(),
@@ -61,7 +62,7 @@ def main() -> int:
         stamp_s = rospy.get_time()
         x_m = 0.2 * cycle * period_s
         pose = Pose2D(x_m, 0.0, 0.0)
-        ranges = np.full(360, 2.0 - 0.01 * cycle)
+        ranges = np.full(360, max(0.3, 2.0 - closing_m * cycle))
         robot.scan(LaserScan(stamp_s, -np.pi, 2 * np.pi / 360, ranges, 0.12, 3.5), stamp_s)
         robot.odometry(Odometry(stamp_s, pose, Twist(0.2, 0.0, 0.0)), stamp_s)
         robot.transforms(Pose2D(0.1, 0.0, 0.0), pose, stamp_s)
