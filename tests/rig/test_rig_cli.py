@@ -38,8 +38,8 @@ def test_help_names_every_fault_and_what_it_writes() -> None:
             ["--world", "moon"],
             "unknown world 'moon'; use one of turtlebot3, office, warehouse or a ROS map .yaml",
         ),
-        (["--waypoints", "{tmp}/none.json"], "cannot read --waypoints"),
-        (["--waypoints", "{tmp}/one.json"], "has 1 point(s); give at least two"),
+        (["--waypoints", "{tmp}/none.txt"], "none.txt cannot be read"),
+        (["--waypoints", "{tmp}/one.txt"], "holds 1 waypoints; give 2..100 waypoints"),
         (["--fault", "teleport@3"], "unknown fault 'teleport'; use one of board-reset"),
         (["--fault", "board-reset"], "has no time; write NAME@SECONDS"),
         (["--max-seconds", "-1"], "time limit -1.0 s; give a limit > 0 s"),
@@ -50,7 +50,7 @@ def test_bad_arguments_are_one_line_and_exit_2(args: list[str], message: str, tm
     """GIVEN an unknown policy or world, loops < 1, a negative seed, a missing or too short waypoint file, a
     malformed fault, a negative time limit or an --out holding an earlier run WHEN `pnav rig` starts THEN it
     exits 2 with one line naming the problem and the fix, before anything runs."""
-    (tmp_path / "one.json").write_text("[[1.0, 2.0]]")
+    (tmp_path / "one.txt").write_text("1.0 2.0\n")
     (tmp_path / "used" / "agent-bag").mkdir(parents=True)
     argv = [arg.replace("{tmp}", str(tmp_path)) for arg in args]
     if "--policy" not in argv:

@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from pnav.errors import PnavError
-
 DESCRIPTION = """Runs the agent (pnav agent's code) in the closed loop of the virtual robot: the Box2D world
 and body, its LiDAR, odometry, MCL as AMCL, camera, detector and virtual Jetson; the real PDMS firmware in
 simavr behind its pty; the virtual CiA 402 drives. Lock-step by default (deterministic: the same seed gives
@@ -64,7 +62,7 @@ def register(subparsers: Any) -> None:
         "--waypoints",
         type=Path,
         metavar="FILE",
-        help="the loop: a JSON list of [x, y] (default: the world's)",
+        help="the loop: one `x y` in metres per line, map frame (default: the world's)",
     )
     parser.add_argument("--people", type=int, metavar="N", help="people in the world (default: the world's)")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC", help="a fault to inject")
@@ -73,30 +71,6 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--no-simavr", action="store_true", help="no board in the loop (the rig's speed)")
     parser.add_argument("--json", action="store_true", help="print the run's summary as JSON")
     parser.set_defaults(handler=run)
-
-
-def read_waypoints(path: Path) -> tuple[tuple[float, float], ...]:
-    """A JSON list of [x, y] pairs (or {"waypoints": [...]}) in the map frame, metres."""
-    try:
-        data = json.loads(path.read_text())
-    except OSError as error:
-        raise PnavError(
-            f"cannot read --waypoints {path} ({error.strerror})", "give an existing file"
-        ) from error
-    except ValueError as error:
-        raise PnavError(
-            f"--waypoints {path} is not JSON ({error})", "write e.g. [[1.0, 2.0], [3.0, 2.0]]"
-        ) from error
-    points = data.get("waypoints") if isinstance(data, dict) else data
-    try:
-        waypoints = tuple((float(x), float(y)) for x, y in points)
-    except (TypeError, ValueError):
-        raise PnavError(
-            f"--waypoints {path} is not a list of [x, y]", "write e.g. [[1.0, 2.0], [3.0, 2.0]]"
-        ) from None
-    if len(waypoints) < 2:
-        raise PnavError(f"--waypoints {path} has {len(waypoints)} point(s)", "give at least two")
-    return waypoints
 
 
 def summary(run: Any) -> dict[str, Any]:
@@ -119,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     from pnav_hil.rig.assembly import RigConfig
     from pnav_hil.rig.faults import FaultSpec
     from pnav_hil.rig.run import run_rig
+    from pnav_hil.rig.waypoints import read_waypoints
 
     config = RigConfig(
         profile=args.profile,

@@ -21,6 +21,7 @@ import numpy as np
 
 from pnav.errors import PnavError
 from pnav.profile import Profile, load_profile
+from pnav_hil.rig.waypoints import read_waypoints
 from pnav_sim.world.layouts import BUILTIN, Layout, Point, Pose, from_map, load_layout
 
 # The robot each built-in world is driven by (the paper: TurtleBot Waffle in Gazebo; Donkey on the floor).
@@ -33,7 +34,6 @@ LOOP_WAYPOINTS = 4
 LOOP_CLEARANCE_MARGIN_M = 0.15
 # Waypoints closer than this to each other do not make a loop worth driving.
 MIN_WAYPOINT_SPACING_M = 0.5
-MAX_WAYPOINTS = 100
 
 
 @dataclass(frozen=True)
@@ -113,37 +113,6 @@ def _with_loop(layout: Layout, points: tuple[Point, ...]) -> Layout:
     (x0, y0), (x1, y1) = points[0], points[1]
     start: Pose = (x0, y0, math.atan2(y1 - y0, x1 - x0))
     return replace(layout, waypoints=points, start_pose=start)
-
-
-def read_waypoints(path: Path) -> tuple[Point, ...]:
-    """Waypoints in the map frame, one `x y` (or `x, y`) in metres per line; `#` starts a comment."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise PnavError(
-            f"--waypoints {path} cannot be read ({error.strerror or error})",
-            "give a text file with one `x y` pair in metres per line",
-        ) from None
-    points: list[Point] = []
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].replace(",", " ").split()
-        if not line:
-            continue
-        try:
-            values = [float(item) for item in line]
-        except ValueError:
-            values = []
-        if len(values) != 2 or not all(math.isfinite(value) for value in values):
-            raise PnavError(
-                f"--waypoints {path}: line {number} ({raw.strip()!r}) is not `x y`",
-                "write one pair of numbers in metres per line (map frame)",
-            )
-        points.append((values[0], values[1]))
-    if not 2 <= len(points) <= MAX_WAYPOINTS:
-        raise PnavError(
-            f"--waypoints {path} holds {len(points)} waypoints", f"give 2..{MAX_WAYPOINTS} waypoints"
-        )
-    return tuple(points)
 
 
 def check_waypoints(layout: Layout, points: tuple[Point, ...], radius_m: float, source: str) -> None:

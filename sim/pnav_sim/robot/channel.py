@@ -12,6 +12,7 @@ import itertools
 import threading
 from dataclasses import dataclass, field
 
+from pnav.agent.inputs import RobotInputs
 from pnav.errors import PnavError
 from pnav_sim.robot.events import InputEvent, NavigationSettings
 from pnav_sim.robot.latency import StackSettings
@@ -84,7 +85,7 @@ class RobotChannel:
         return record
 
 
-class SimRobotInputs:
+class SimRobotInputs(RobotInputs):
     """The agent's RobotInputs on a virtual robot in this process (the lock-step rig): open(), poll(now_s),
     apply(settings), close(). poll() returns what the robot's stack has delivered by now_s."""
 

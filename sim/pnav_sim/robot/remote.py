@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pnav.agent.inputs import RobotInputs
 from pnav.errors import PnavError
 from pnav_sim.robot.events import InputEvent, NavigationSettings
 from pnav_sim.robot.wire import VERSION, decode_event, encode_settings, take_message
@@ -26,7 +27,7 @@ APPLY_TIMEOUT_S = 1.0
 RECEIVE_BYTES = 1 << 20
 
 
-class SimSocketInputs:
+class SimSocketInputs(RobotInputs):
     name = "sim"
 
     def __init__(self, path: str | Path) -> None:
