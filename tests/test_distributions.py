@@ -171,16 +171,27 @@ def test_host_alone_runs_a_host_command(host_alone: Path) -> None:
 def test_host_alone_cannot_import_sim_or_rig_and_every_host_module_imports(host_alone: Path) -> None:
     """GIVEN the host installed alone WHEN pnav_sim and pnav_hil are imported THEN neither exists; and WHEN
     every module of the installed pnav package is imported THEN each imports (the host needs nothing that
-    its distribution does not declare)."""
+    its distribution does not declare), except the modules of the ros2 extra, which each refuse in one line
+    naming pnav[ros2]."""
     for package in ("pnav_sim", "pnav_hil"):
         result = _in_venv(host_alone, "python", "-c", f"import {package}")
         assert result.returncode == 1 and f"No module named '{package}'" in result.stderr
+    # pnav.ros.ros2 belongs to the extra pnav[ros2] (cyclonedds): without it, its modules refuse with the
+    # one-line error that names the extra.
     walk = (
         "import importlib, pkgutil, pnav\n"
+        "from pnav.errors import PnavError\n"
         "names = [m.name for m in pkgutil.walk_packages(pnav.__path__, 'pnav.')]\n"
-        "for name in names:\n    if name != 'pnav.__main__': importlib.import_module(name)\n"
-        "print(len(names))\n"
+        "refused = 0\n"
+        "for name in names:\n"
+        "    if name == 'pnav.__main__': continue\n"
+        "    try: importlib.import_module(name)\n"
+        "    except PnavError as error:\n"
+        "        assert name.startswith('pnav.ros.ros2.') and \"pnav[ros2]\" in str(error), (name, error)\n"
+        "        refused += 1\n"
+        "print(len(names), refused)\n"
     )
     result = _in_venv(host_alone, "python", "-c", walk)
     assert result.returncode == 0, result.stderr
-    assert int(result.stdout) >= 30
+    imported, refused = (int(word) for word in result.stdout.split())
+    assert imported >= 30 and refused >= 1

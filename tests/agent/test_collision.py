@@ -342,3 +342,21 @@ def test_predictor_update_on_a_scan() -> None:
     assert estimate.stamp_s == 12.5
     assert estimate.ttc_s == pytest.approx(5.4)
     assert estimate.ttc_window_s == pytest.approx(2.7 / config.max_linear_m_s)
+    assert (estimate.path_ttc_s, estimate.path_speed_m_s) == (estimate.ttc_s, 0.5)
+
+
+def test_at_rest_the_way_is_straight_ahead_at_vmax() -> None:
+    """GIVEN the same wall 3 m ahead and the robot at rest, or spinning in place
+    WHEN the predictor runs
+    THEN ttc_s is infinite (it goes nowhere), and the TTC on its way is that of driving straight ahead at
+    V_max: 2.7 m / V_max, taken at V_max (the velocity cap's distance once it starts)."""
+    config = CollisionConfig.from_profile(load_profile("donkey"))
+    angles = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    with np.errstate(divide="ignore"):
+        ranges = np.where(np.cos(angles) > 0.05, 3.0 / np.cos(angles), math.inf)
+    scan = LaserScan(12.5, -math.pi, 2 * math.pi / 720, ranges, 0.2, 25.0)
+    for twist in (Twist(), Twist(0.0, 0.0, 0.8)):
+        estimate = CollisionPredictor(config).update(scan, twist)
+        assert estimate.ttc_s == math.inf
+        assert estimate.path_ttc_s == pytest.approx(2.7 / config.max_linear_m_s)
+        assert estimate.path_speed_m_s == config.max_linear_m_s

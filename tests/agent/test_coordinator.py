@@ -172,7 +172,8 @@ def test_obstacle_too_close_for_any_pair_means_full_performance_and_a_stop() -> 
     assert after.mode is Mode.POWER_SAVING and math.isinf(after.velocity_cap_mps)
 
 
-def test_ttc_floor_holds_when_an_obstacle_appears_ahead() -> None:
+@pytest.mark.parametrize("arc_given", [False, True], ids=["cap-on-the-window", "cap-on-the-arc"])
+def test_ttc_floor_holds_when_an_obstacle_appears_ahead(arc_given: bool) -> None:
     """GIVEN the robot at 0.5 m/s in power saving (open space, cheapest pair) and a closed loop where the
     coordinator decides once per scan (5 Hz), its velocity cap reaches the wheels only after the worst-case
     pipeline delay of the pair in force when the scan was taken, and the wheels accelerate at 0.5 m/s^2 and
@@ -180,7 +181,8 @@ def test_ttc_floor_holds_when_an_obstacle_appears_ahead() -> None:
     WHEN a static obstacle appears 2.0 m ahead (TTC 4 s: the pair in force can still react) and the goal
     lies beyond it
     THEN the coordinator climbs to full performance, caps the velocity down to a stop short of the obstacle,
-    and the measured TTC (distance / speed) never falls below t_d."""
+    and the measured TTC (distance / speed) never falls below t_d; whether the cap reads the window's TTC
+    or the TTC along the robot's arc at its own speed (path_ttc_s, as the agent gives it)."""
     coordinator = Coordinator.from_profile(DONKEY, PREDICTOR)
     max_speed_mps, accel, decel, step_s = 0.5, 0.5, 1.0, 0.01
     appear_s, appear_distance_m = 4.0, 2.0
@@ -196,9 +198,12 @@ def test_ttc_floor_holds_when_an_obstacle_appears_ahead() -> None:
             obstacle_m = position_m + appear_distance_m
         if index % 20 == 0:  # one scan, one TTC, one decision
             distance_m = math.inf if obstacle_m is None else obstacle_m - position_m
+            # On its way: at its own speed, or straight ahead at V at rest (as CollisionPredictor gives it).
+            way_speed_mps = speed_mps if speed_mps > 0.0 else max_speed_mps
             sample = CoordinatorInputs(
                 now_s, 0.92, 70.0, True, False, PlannerStatus.RUNNING, distance_m / max_speed_mps, WINDOW_S,
-                speed_mps, max_speed_mps,
+                speed_mps, max_speed_mps, distance_m / way_speed_mps if arc_given else None,
+                way_speed_mps if arc_given else None,
             )  # fmt: skip
             decision = coordinator.decide(sample)
             decisions.append(decision)
@@ -321,6 +326,26 @@ def test_parameters_are_the_modes_rows_within_the_papers_ranges() -> None:
     assert 0 <= decision.yolo_wait_ms < COORDINATOR.config.power_saving.yolo_wait_ms
     with_more = brute_force_worst_ms(decision.cpu_mhz, decision.gpu_mhz, decision.yolo_wait_ms + 2)
     assert 3.0 - with_more / 1000.0 - PERIOD_S < T_D_S
+
+
+def test_walls_beside_a_corridor_raise_the_clocks_but_do_not_stop_the_robot() -> None:
+    """GIVEN the robot at rest or moving in a corridor: the window's worst case is 1.3 s (a turn into the
+    wall beside it) but nothing lies on its own arc (path_ttc_s inf)
+    WHEN the coordinator decides
+    THEN the clocks go to full performance (no pair keeps s_t >= t_d at 1.3 s) and the speed is not capped,
+    so the robot is never held at a standstill by walls it is not driving into; and with an obstacle on
+    its arc the cap follows the free distance on the arc."""
+    for speed_mps in (0.0, 0.2):
+        corridor = CoordinatorInputs(
+            0.0, 0.95, 80.0, True, False, PlannerStatus.RUNNING, 1.3, WINDOW_S, speed_mps, 0.5,
+            path_ttc_s=math.inf, path_speed_mps=speed_mps or 0.5,
+        )  # fmt: skip
+        decision = COORDINATOR.decide(corridor)
+        assert (decision.cpu_mhz, decision.gpu_mhz) == (2265.6, 1377.0) and not decision.constraint_met
+        assert decision.velocity_cap_mps == math.inf, decision.reason
+    ahead = replace(inputs(ttc_s=1.3, speed_mps=0.2), ttc_speed_mps=0.5, path_ttc_s=10.0)  # 2 m ahead
+    decision = COORDINATOR.decide(ahead)
+    assert 0.0 < decision.velocity_cap_mps < (2.0 - 0.5 * PERIOD_S) / T_D_S, decision.reason
 
 
 def test_an_infinite_ttc_counts_as_the_window() -> None:

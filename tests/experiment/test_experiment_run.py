@@ -70,13 +70,14 @@ def test_a_short_run_completes_its_loops_and_pnav_draws_less_than_sp(
 
 def test_each_case_leaves_a_readable_bag_and_rrd(short_run: tuple[Path, dict[str, Any], str]) -> None:
     """GIVEN the same run WHEN its recordings are opened THEN each case has an MCAP bag that rosbags opens
-    with the board's power, the Jetson's rails and the agent's monitors and decisions in it, and a
-    non-empty .rrd."""
+    with the board's power, the Jetson's rails and the agent's monitors in it, the coordinator's decisions
+    in pNav's only (SP runs without the coordinator), and a non-empty .rrd."""
     out, report, _ = short_run
     for name in ("SP", "pNav"):
         files = report["files"][name]
         with AnyReader([out / files["bag"]]) as reader:
             counts = {connection.topic: connection.msgcount for connection in reader.connections}
-        for topic in ("/pdms/power", "/jetson/power", "/pnav/monitors", "/pnav/decision", "/cmd_vel"):
+        for topic in ("/pdms/power", "/jetson/power", "/pnav/monitors", "/cmd_vel"):
             assert counts.get(topic, 0) > 0, (name, topic)
+        assert (counts.get("/pnav/decision", 0) > 0) == (name == "pNav"), (name, counts)
         assert (out / files["rrd"]).stat().st_size > 0

@@ -385,8 +385,10 @@ def test_cli_monitor_once_table(fake: FakeBoard) -> None:
 
 
 def test_cli_profile_without_board_tables(tmp_path: Path) -> None:
-    """GIVEN the TurtleBot profile (no power board tables) WHEN `pnav monitor` THEN exit 2, one line."""
-    result = run_pnav("monitor", "--port", str(tmp_path / "none"), "--profile", "turtlebot_waffle")
+    """GIVEN a profile without power board tables WHEN `pnav monitor` THEN exit 2, one line."""
+    profile = tmp_path / "no_board.toml"
+    profile.write_text('[robot]\nname = "no_board"\n')
+    result = run_pnav("monitor", "--port", str(tmp_path / "none"), "--profile", str(profile))
     assert result.returncode == 2 and result.stderr.count("\n") == 1 and "[board] is missing" in result.stderr
 
 

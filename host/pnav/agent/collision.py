@@ -84,6 +84,10 @@ class CollisionEstimate:
     stamp_s: float
     ttc_s: float
     ttc_window_s: float
+    # The TTC on the robot's way (its arc, or straight ahead at max_linear_m_s when it is not moving
+    # forward) and the speed that TTC was taken at: the collision a velocity cap must prevent.
+    path_ttc_s: float = math.inf
+    path_speed_m_s: float = 0.0
 
 
 def scan_points(scan: LaserScan, mount_x_m: float) -> FloatArray:
@@ -259,9 +263,19 @@ class CollisionPredictor:
     def update(self, scan: LaserScan, twist: Twist) -> CollisionEstimate:
         config = self.config
         points = scan_points(scan, config.lidar_mount_x_m)
+        ttc_s = time_to_collision_s(points, twist, config.footprint_radius_m, config.horizon_s)
+        speed_m_s = math.hypot(twist.linear_x_m_s, twist.linear_y_m_s)
+        if speed_m_s > 0.0:
+            path_ttc_s, path_speed_m_s = ttc_s, speed_m_s
+        else:
+            ahead = Twist(linear_x_m_s=config.max_linear_m_s)
+            path_ttc_s = time_to_collision_s(points, ahead, config.footprint_radius_m, config.horizon_s)
+            path_speed_m_s = config.max_linear_m_s
         return CollisionEstimate(
             stamp_s=scan.stamp_s,
-            ttc_s=time_to_collision_s(points, twist, config.footprint_radius_m, config.horizon_s),
+            path_ttc_s=path_ttc_s,
+            path_speed_m_s=path_speed_m_s,
+            ttc_s=ttc_s,
             ttc_window_s=window_time_to_collision_s(
                 points,
                 twist,

@@ -90,6 +90,9 @@ class CoordinatorInputs:
     speed_mps: the robot's current forward speed.
     ttc_speed_mps: the speed the TTC divides the free distance by (the paper's V_max of the drivable
         window, nonzero even at rest); None: speed_mps (a constant-velocity TTC).
+    path_ttc_s: the TTC on the robot's own way (inf: nothing on it) at path_speed_mps, the collision the
+        velocity cap prevents; None: ttc_s at the reference speed caps the speed too.
+    path_speed_mps: the speed path_ttc_s was taken at (None: speed_mps).
     """
 
     stamp_s: float
@@ -102,6 +105,8 @@ class CoordinatorInputs:
     ttc_horizon_s: float
     speed_mps: float
     ttc_speed_mps: float | None = None
+    path_ttc_s: float | None = None
+    path_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, value: object, allowed: str) -> PnavError:
@@ -125,6 +130,12 @@ class CoordinatorInputs:
             math.isfinite(self.ttc_speed_mps) and self.ttc_speed_mps >= 0.0
         ):
             raise bad("ttc_speed_mps", self.ttc_speed_mps, "a finite speed >= 0 m/s or None")
+        if self.path_ttc_s is not None and not (self.path_ttc_s >= 0.0):
+            raise bad("path_ttc_s", self.path_ttc_s, "a time >= 0 s (inf: nothing on the arc) or None")
+        if self.path_speed_mps is not None and not (
+            math.isfinite(self.path_speed_mps) and self.path_speed_mps >= 0.0
+        ):
+            raise bad("path_speed_mps", self.path_speed_mps, "a finite speed >= 0 m/s or None")
         if math.isfinite(self.ttc_s) and self.reference_speed_mps <= 0.0:
             raise bad("ttc_speed_mps", self.ttc_speed_mps, "> 0 with a finite ttc_s (the TTC's speed)")
 
@@ -415,14 +426,22 @@ def decide(
     pair_worst_ms = coordinator.dt0_worst_ms + chosen.worst_ms(yolo_wait_ms)
     safe_time_s = inputs.ttc_s - pair_worst_ms / 1000.0
     reacting_ms = max(pair_worst_ms, state.pipeline_worst_ms)
-    if finite_ttc:
-        speed = inputs.reference_speed_mps
-        cap = speed * (inputs.ttc_s - reacting_ms / 1000.0 - coordinator.ttc_period_s) / config.t_d_s
+    # The cap guards the collision ahead on the robot's arc when that TTC is given: the window's worst
+    # case (a wall beside a corridor) sets the clocks, but capping on it would stop the robot for good.
+    # Either way the free distance is covered at up to the reference speed while the pipeline reacts.
+    speed = inputs.reference_speed_mps
+    if inputs.path_ttc_s is None:
+        free_m = inputs.ttc_s * speed
+    else:
+        path_speed = inputs.speed_mps if inputs.path_speed_mps is None else inputs.path_speed_mps
+        free_m = inputs.path_ttc_s * path_speed if path_speed > 0.0 else math.inf
+    if math.isfinite(free_m):
+        cap = (free_m - speed * (reacting_ms / 1000.0 + coordinator.ttc_period_s)) / config.t_d_s
         if cap < config.stop_below_mps:
             cap = 0.0
     else:
         cap = math.inf
-    if cap < inputs.reference_speed_mps:
+    if cap < speed:
         cap_reason = "stop" if cap == 0.0 else f"speed capped to {cap:.3f} m/s"
     else:
         cap_reason = "speed not capped"

@@ -1117,7 +1117,7 @@ class Agent:
         if self.coordinator is None:
             return
         # The coordinator's t_c is the window's worst case divided by the drives' V_max (the paper's
-        # f_d / V_max); its horizon is the TTC's search horizon.
+        # f_d / V_max); its horizon is the TTC's search horizon; the velocity cap guards the robot's arc.
         inputs = CoordinatorInputs(
             stamp_s=scan.stamp_s,
             fov_overlap=self._fov_overlap,
@@ -1129,6 +1129,8 @@ class Agent:
             ttc_horizon_s=self.collision.config.horizon_s,
             speed_mps=speed,
             ttc_speed_mps=self.collision.config.max_linear_m_s,
+            path_ttc_s=estimate.path_ttc_s,
+            path_speed_mps=estimate.path_speed_m_s,
         )
         decision = self.coordinator.decide(inputs)
         self._apply(now_s, decision)

@@ -105,7 +105,7 @@ def run_tool(env: dict[str, str], *args: str, until: str | None) -> str:
         assert process.stdout is not None
         for line in process.stdout:
             output.append(line)
-            if re.search(until, line):
+            if until is not None and re.search(until, line):
                 found.set()
 
     reader = threading.Thread(target=read, daemon=True)
