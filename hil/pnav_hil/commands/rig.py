@@ -12,7 +12,9 @@ DESCRIPTION = """Runs the agent (pnav agent's code) in the closed loop of the vi
 and body, its LiDAR, odometry, MCL as AMCL, camera, detector and virtual Jetson; the real PDMS firmware in
 simavr behind its pty; the virtual CiA 402 drives. Lock-step by default (deterministic: the same seed gives
 the same rig.json byte for byte); --realtime runs `pnav agent` as its own process on the ptys, paced to
-the wall clock.
+the wall clock. --ros1 / --ros2 put the robot on a ROS bus as a robot would be (scan, odometry, tf,
+particles, map, waypoints, camera frames, people; amcl's, move_base's or Nav2's parameters served) and run
+the agent as `pnav agent --ros1` / `--ros2` in its own process, in real time; ros.json records the bus.
 
 Writes to --out: rig.json (the rig's ground truth: true pose and MCL's estimate per scan, loops, the
 Jetson's clocks and latencies, true TTC, rail powers, faults), agent-bag/ and agent.rrd (the agent's own
@@ -57,6 +59,23 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--loops", type=_positive_int, default=1, help="loops of the waypoints to drive")
     parser.add_argument("--seed", type=_seed, default=0, help="seed of every random part (>= 0)")
     parser.add_argument("--realtime", action="store_true", help="pnav agent as its own process, wall clock")
+    bus = parser.add_mutually_exclusive_group()
+    bus.add_argument(
+        "--ros1",
+        nargs="?",
+        const="",
+        metavar="MASTER_URI",
+        help="the robot on a ROS 1 graph (a private roscore on a free loopback port, or MASTER_URI's), the "
+        "agent as pnav agent --ros1; implies --realtime",
+    )
+    bus.add_argument(
+        "--ros2",
+        nargs="?",
+        const="",
+        metavar="DOMAIN",
+        help="the robot on a ROS 2 domain over DDS (loopback, multicast off; a free domain id, or DOMAIN), "
+        "the agent as pnav agent --ros2; implies --realtime",
+    )
     parser.add_argument("--out", type=Path, default=Path("rig-run"), help="folder for rig.json and the bag")
     parser.add_argument(
         "--waypoints",
@@ -92,23 +111,29 @@ def summary(run: Any) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from pnav_hil.rig.assembly import RigConfig
     from pnav_hil.rig.faults import FaultSpec
+    from pnav_hil.rig.ros_bridge import RosBus
     from pnav_hil.rig.run import run_rig
     from pnav_hil.rig.waypoints import read_waypoints
 
+    ros = None
+    for generation in ("ros1", "ros2"):
+        argument = getattr(args, generation)
+        if argument is not None:
+            ros = RosBus.parse(generation, argument)
     config = RigConfig(
         profile=args.profile,
         world=args.world,
         policy=args.policy,
         loops=args.loops,
         seed=args.seed,
-        realtime=args.realtime,
+        realtime=args.realtime or ros is not None,
         waypoints=read_waypoints(args.waypoints) if args.waypoints is not None else None,
         people=args.people,
         simavr=not args.no_simavr,
         max_seconds=args.max_seconds,
         faults=tuple(FaultSpec.parse(text) for text in args.fault),
     )
-    result = run_rig(config, args.out, power_model=args.model)
+    result = run_rig(config, args.out, power_model=args.model, ros=ros)
     info = summary(result)
     if args.json:
         print(json.dumps(info, sort_keys=True))

@@ -13,6 +13,10 @@ Real time (--realtime): the agent is `pnav agent` in its own process, as on a ro
 virtual slcan adapter's pty, virtual:ROOT, the tegrastats lines on a FIFO and `sim:SOCKET` inputs; the
 rig steps its parts paced to the wall clock and stops the agent with SIGTERM when the loops are done.
 
+On ROS (ros=RosBus: `pnav rig --ros1`, `--ros2`): real time, with the robot's inputs on a ROS bus instead
+of the socket (pnav_hil.rig.ros_bridge: a private roscore, or a loopback DDS domain of the rig's own) and
+the agent as `pnav agent --ros1` / `--ros2`; the bus's record goes to out/ros.json.
+
 The pNav policies need the trained power predictor: without --model one is trained once per profile from
 the virtual robot's profiling run (pnav_sim.profiling, pnav.agent.training) and kept under the build
 folder.
@@ -23,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import hashlib
+import json
 import os
 import shutil
 import signal
@@ -41,10 +46,12 @@ from pnav_hil.paths import build_dir
 from pnav_hil.rig.assembly import Rig, RigConfig, load_world
 from pnav_hil.rig.clock import DoorKeeper
 from pnav_hil.rig.result import RigRun
+from pnav_hil.rig.ros_bridge import RosBus
 
 BAG = Path("agent-bag")
 RRD = Path("agent.rrd")
 AGENT_LOG = Path("agent.log")
+ROS_FILE = Path("ros.json")
 COORDINATED = ("pnav", "pnav+udvfs")
 # Real time: how long the agent may take for its safe exit after SIGTERM before it is killed.
 STOP_TIMEOUT_S = 30.0
@@ -132,10 +139,14 @@ def run_rig(
     *,
     power_model: Path | None = None,
     observe: Callable[[Any], None] | None = None,
+    ros: RosBus | None = None,
 ) -> RigRun:
     """Runs the agent in the rig until the loops are done (or the time limit); writes out/rig.json.
-    observe (lock-step): called with the Agent after its run, before its safe exit (a test looks at it)."""
+    observe (lock-step): called with the Agent after its run, before its safe exit (a test looks at it).
+    ros: the robot on that ROS bus, the agent reading it (real time; also writes out/ros.json)."""
     out = Path(out)
+    if ros is not None and observe is not None:
+        raise PnavError("observe needs the agent in this process (lock-step)", "leave out ros, or observe")
     load_profile(config.profile)  # a bad profile or world is one line before anything starts
     load_world(config.world, config.waypoints)
     check_out(out)
@@ -144,8 +155,8 @@ def run_rig(
         model = power_model_for(config.profile)
     work = Path(tempfile.mkdtemp(prefix="pnav-rig-"))  # short: a Unix socket path has 108 bytes
     try:
-        if config.realtime:
-            run = run_realtime(config, out, work, model)
+        if config.realtime or ros is not None:
+            run = run_realtime(config, out, work, model, ros)
         else:
             run = run_lockstep(config, out, work, model, observe)
     finally:
@@ -239,10 +250,12 @@ class FifoWriter:
             self._fd = None
 
 
-def agent_command(config: RigConfig, rig: Rig, work: Path, out: Path, model: Path | None) -> list[str]:
+def agent_command(
+    config: RigConfig, rig: Rig, work: Path, out: Path, model: Path | None, inputs: list[str]
+) -> list[str]:
     argv = [sys.executable, "-m", "pnav", "agent", "--profile", str(rig.profile.path)]
     argv += ["--board", rig.board_port or "none", "--can", rig.can_spec, "--dvfs", rig.dvfs_spec]
-    argv += ["--policy", config.policy, "--inputs", f"sim:{work / 'inputs.sock'}"]
+    argv += ["--policy", config.policy, *inputs]
     argv += ["--jetson", f"tegrastats-stream:{work / 'tegrastats'}"]
     argv += ["--record", str(out / BAG), "--rrd", str(out / RRD), "--quiet"]
     if model is not None:
@@ -250,7 +263,10 @@ def agent_command(config: RigConfig, rig: Rig, work: Path, out: Path, model: Pat
     return argv
 
 
-def run_realtime(config: RigConfig, out: Path, work: Path, model: Path | None) -> RigRun:
+def run_realtime(
+    config: RigConfig, out: Path, work: Path, model: Path | None, ros: RosBus | None = None
+) -> RigRun:
+    from pnav_hil.rig.ros_bridge import RobotOnBus, open_bridge
     from pnav_sim.robot.server import InputServer
 
     config = replace(config, realtime=True)
@@ -259,37 +275,54 @@ def run_realtime(config: RigConfig, out: Path, work: Path, model: Path | None) -
         fifo = FifoWriter(work / "tegrastats")
         rig.tegrastats_sink = fifo.write
         start_s = time.monotonic()  # the robot's time zero on the machine's (and the agent's) clock
-        server = InputServer(rig.robot.channel, work / "inputs.sock", rig.clock.now_s, offset_s=start_s)
-        server.start()
+        feed: InputServer | RobotOnBus
+        if ros is None:
+            feed = InputServer(rig.robot.channel, work / "inputs.sock", rig.clock.now_s, offset_s=start_s)
+            inputs = ["--inputs", f"sim:{work / 'inputs.sock'}"]
+            env: dict[str, str] | None = None
+        else:
+            feed = open_bridge(ros, rig.robot.channel, rig.clock.now_s, offset_s=start_s, work=work)
         agent_error = ""
-        with (out / AGENT_LOG).open("w") as log:
-            agent = subprocess.Popen(
-                agent_command(config, rig, work, out, model), stdout=log, stderr=subprocess.STDOUT
-            )
-            try:
-                stop_deadline: float | None = None
-                while agent.poll() is None:
-                    if rig.stop.is_set() and stop_deadline is None:
-                        agent.send_signal(signal.SIGTERM)  # its safe exit needs the rig going on
-                        stop_deadline = time.monotonic() + STOP_TIMEOUT_S
-                    if stop_deadline is not None and time.monotonic() > stop_deadline:
+        try:
+            feed.start()
+            if isinstance(feed, RobotOnBus):
+                inputs, env = feed.agent_inputs(), feed.agent_environment()
+                print(f"pnav rig: the robot is on {feed.where()}", file=sys.stderr, flush=True)
+            with (out / AGENT_LOG).open("w") as log:
+                agent = subprocess.Popen(
+                    agent_command(config, rig, work, out, model, inputs),
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                )
+                try:
+                    stop_deadline: float | None = None
+                    while agent.poll() is None:
+                        if rig.stop.is_set() and stop_deadline is None:
+                            agent.send_signal(signal.SIGTERM)  # its safe exit needs the rig going on
+                            stop_deadline = time.monotonic() + STOP_TIMEOUT_S
+                        if stop_deadline is not None and time.monotonic() > stop_deadline:
+                            agent.kill()
+                            agent_error = f"the agent did not stop within {STOP_TIMEOUT_S:g} s of SIGTERM"
+                            break
+                        delay_s = start_s + (rig.clock.steps + 1) * rig.clock.step_s - time.monotonic()
+                        if delay_s > 0:
+                            time.sleep(delay_s)
+                        rig.clock.step()
+                finally:
+                    if agent.poll() is None:
                         agent.kill()
-                        agent_error = f"the agent did not stop within {STOP_TIMEOUT_S:g} s of SIGTERM"
-                        break
-                    delay_s = start_s + (rig.clock.steps + 1) * rig.clock.step_s - time.monotonic()
-                    if delay_s > 0:
-                        time.sleep(delay_s)
-                    rig.clock.step()
-            finally:
-                if agent.poll() is None:
-                    agent.kill()
-                agent.wait()
-                server.close()
-                fifo.close()
+                    agent.wait()
+        finally:
+            feed.close()
+            fifo.close()
+            if isinstance(feed, RobotOnBus):
+                (out / ROS_FILE).write_text(json.dumps(feed.report(), indent=1, sort_keys=True) + "\n")
         code = agent.returncode
         if not agent_error and (code != 0 or not rig.stop.is_set()):
             lines = (out / AGENT_LOG).read_text().strip().splitlines()
             agent_error = f"pnav agent exited with {code}: {lines[-1] if lines else 'no message'}"
-        if server.error is not None and not agent_error:
-            agent_error = f"the inputs server failed: {server.error}"
+        if feed.error is not None and not agent_error:
+            what = "the inputs server" if ros is None else f"the robot on {ros.generation}"
+            agent_error = f"{what} failed: {feed.error}"
         return collect(rig, bag=BAG, rrd=RRD, agent_error=agent_error)

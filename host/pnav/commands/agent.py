@@ -1,5 +1,6 @@
-"""`pnav agent --profile NAME [--board PORT] [--can I:C] [--dvfs BACKEND] [--policy P] [--inputs SPEC]
-[--jetson SOURCE] [--record BAG] [--rrd FILE] [--quiet]`: pNav on the robot, in real time (docs/agent.md).
+"""`pnav agent --profile NAME [--board PORT] [--can I:C] [--dvfs BACKEND] [--policy P]
+[--inputs SPEC | --ros1 [OPTIONS] | --ros2 [OPTIONS]] [--jetson SOURCE] [--record BAG] [--rrd FILE]
+[--quiet]`: pNav on the robot, in real time (docs/agent.md).
 
 It runs until SIGTERM or SIGINT (or --duration), then leaves the robot safe: drives quick-stopped,
 frequencies restored, motor relay off, recording closed. A part that is missing or unreachable at the start
@@ -56,6 +57,14 @@ def register(subparsers: Any) -> None:
         metavar="OPTIONS",
         help="the robot's inputs from a ROS 1 graph (ROS_MASTER_URI): --inputs ros1[:OPTIONS] (docs/ros.md)",
     )
+    source.add_argument(
+        "--ros2",
+        nargs="?",
+        const="",
+        metavar="OPTIONS",
+        help="the robot's inputs from a ROS 2 domain over DDS (ROS_DOMAIN_ID, CYCLONEDDS_URI): "
+        "--inputs ros2[:OPTIONS] (docs/ros.md)",
+    )
     parser.add_argument(
         "--jetson",
         metavar="SOURCE",
@@ -79,6 +88,15 @@ def register(subparsers: Any) -> None:
         "--connect-timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the board"
     )
     parser.set_defaults(handler=run)
+
+
+def _inputs_spec(args: argparse.Namespace) -> str | None:
+    """--ros1 [OPTIONS] and --ros2 [OPTIONS] are --inputs ros1[:OPTIONS] and --inputs ros2[:OPTIONS]."""
+    for kind in ("ros1", "ros2"):
+        options = getattr(args, kind)
+        if options is not None:
+            return f"{kind}:{options}" if options else kind
+    return args.inputs  # type: ignore[no-any-return]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -105,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
         can=args.can,
         dvfs=args.dvfs,
         policy=args.policy,
-        inputs=args.inputs if args.ros1 is None else f"ros1:{args.ros1}",
+        inputs=_inputs_spec(args),
         jetson=args.jetson,
         record=record,
         rrd=None if args.rrd is None else Path(args.rrd),
