@@ -181,14 +181,15 @@ class RobotOnBus(abc.ABC):
         self._close()
 
     def report(self) -> dict[str, Any]:
-        """ros.json: the bus, the messages published per role, the robot's subscribers (the most seen), the
-        parameters taken and the /cmd_vel commands received."""
+        """ros.json: the bus and the agent's arguments on it, the messages published per role, the robot's
+        subscribers (the most seen), the parameters taken and the /cmd_vel commands received."""
         last = self.last_command
         return {
             "format": "pnav-rig-ros",
             "version": 1,
             "generation": self.generation,
             "bus": self.where(),
+            "agent_inputs": self.agent_inputs(),
             "published": dict(sorted(self.published.items())),
             "subscribers": dict(sorted(self.subscribers.items())),
             "parameters": [taken.as_dict() for taken in self.taken],
