@@ -21,16 +21,17 @@ from typing import Any
 import pytest
 from rosbags.highlevel import AnyReader
 
+from pnav.agent.inputs import NavigationSettings
 from pnav_hil.rig.result import RIG_FILE
+from pnav_hil.rig.ros_bridge import Ros2Bridge
 from pnav_hil.rig.run import BAG, ROS_FILE, power_model_for
+from pnav_sim.robot.channel import RobotChannel
 
 ROS1_TESTS = Path(__file__).resolve().parents[1] / "ros" / "ros1"
 if str(ROS1_TESTS) not in sys.path:
     sys.path.insert(0, str(ROS1_TESTS))
 
 from ros1_graph import ROS_BIN, ROS_PYTHON, Process, ros1_installable, ros1_missing, wait_until  # noqa: E402
-
-pytestmark = [pytest.mark.hil, pytest.mark.slow]
 
 WAYPOINTS = "1.5 1.25\n3.0 1.25\n"
 RUN_SECONDS = 20.0
@@ -114,6 +115,8 @@ def check_closed_loop(out: Path, generation: str, summary: dict[str, Any]) -> di
     return bus
 
 
+@pytest.mark.hil
+@pytest.mark.slow
 def test_pnav_rig_ros1_closes_the_loop_through_a_private_roscore(
     tmp_path: Path, model: Path, firmware_elf: Path, harness_path: Path
 ) -> None:
@@ -148,6 +151,8 @@ def test_pnav_rig_ros1_closes_the_loop_through_a_private_roscore(
     assert {p["source"] for p in bus["parameters"]} >= {"/amcl", "/move_base"}
 
 
+@pytest.mark.hil
+@pytest.mark.slow
 def test_pnav_rig_ros2_closes_the_loop_through_a_loopback_dds_domain(
     tmp_path: Path, model: Path, firmware_elf: Path, harness_path: Path
 ) -> None:
@@ -205,3 +210,27 @@ def test_bad_ros_arguments_are_one_line_and_exit_2(args: list[str], message: str
     assert len(lines) == 1 and lines[0].startswith("pnav rig: error: "), result.stderr
     assert message in lines[0]
     assert not (tmp_path / "out" / "rig.json").exists()
+
+
+def test_the_robot_takes_parameters_in_its_range_and_refuses_one_beyond(
+    tmp_path: Path,
+) -> None:
+    """GIVEN the ROS 2 robot's parameter hook on a robot's channel (a 360-beam LiDAR, MCL's 3000 particles)
+    WHEN amcl is set to 1000 particles, then to 100 (below MCL's floor of 500), then to the 1000 it holds,
+    and the controller to 12.5 Hz THEN 1000 is taken with the other knobs as they stood, 100 is refused
+    with the robot's reason (what the SetParameters reply carries) and nothing changes, the echo applies
+    nothing, and the rate is taken in whole Hz."""
+    channel = RobotChannel(360)
+    bridge = Ros2Bridge(channel, lambda: 4.0, offset_s=time.monotonic(), work=tmp_path)
+    assert bridge._on_set("/amcl", "max_particles", 1000) is None
+    refusal = bridge._on_set("/amcl", "max_particles", 100)
+    assert refusal is not None and "max_particles = 100 is out of range" in refusal
+    assert bridge._on_set("/amcl", "max_particles", 1000) is None
+    assert bridge._on_set("/controller_server", "controller_frequency", 12.5) is None
+    assert [(record.requested, record.refused != "") for record in channel.applied] == [
+        (NavigationSettings(1000, START_BEAMS, 0, 20), False),
+        (NavigationSettings(100, START_BEAMS, 0, 20), True),
+        (NavigationSettings(1000, START_BEAMS, 0, 12), False),
+    ]
+    assert channel.settings.max_particles == 1000 and channel.settings.controller_frequency_hz == 12.0
+    assert [taken.source for taken in bridge.taken] == ["/amcl", "/amcl", "/controller_server"]

@@ -226,6 +226,7 @@ class RobotOnBus(abc.ABC):
             self._odometry.append((event.stamp_s, event.pose))
             self._odom(event)
             self.published["odom"] += 1
+            self.published["tf"] += 1  # odom -> base with each odometry message
         elif isinstance(event, ParticleCloud):
             self._cloud = event
             self._estimate = cloud_estimate(event)
@@ -661,6 +662,8 @@ class Ros2Bridge(RobotOnBus):
     def _particles(self, cloud: ParticleCloud, estimate: Pose2D | None) -> None:
         # Ros2Robot composes map -> odom itself, from the estimate and the odometry it published last.
         self.robot.publish_particles(cloud, estimate)
+        if estimate is not None and self._odometry:
+            self.published["tf"] += 1
 
     def _plan(self, plan: Plan) -> None:
         self.robot.publish_plan(plan)
