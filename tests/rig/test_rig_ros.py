@@ -84,6 +84,17 @@ def bag_topics(bag: Path) -> dict[str, list[Any]]:
     return found
 
 
+def one_line_error(command: str, *args: str) -> str:
+    """`pnav COMMAND ARGS`'s error line, asserted to be one line with exit 2."""
+    result = subprocess.run(
+        [sys.executable, "-m", "pnav", command, *args], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"pnav {command}: error: "), result.stderr
+    return lines[0]
+
+
 def check_closed_loop(out: Path, generation: str, summary: dict[str, Any]) -> dict[str, Any]:
     """What both generations must show: the agent read the robot over ROS and set its stack, and the
     robot moved under the agent's commands."""
@@ -199,22 +210,11 @@ def test_pnav_rig_ros2_closes_the_loop_through_a_loopback_dds_domain(
 def test_bad_ros_arguments_are_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
     """GIVEN both buses at once, a master URI that is none, or a domain id out of range WHEN `pnav rig`
     starts THEN it exits 2 with one line naming the problem and the fix, before anything runs."""
-    result = subprocess.run(
-        [sys.executable, "-m", "pnav", "rig", *args, "--policy", "default", "--out", str(tmp_path / "out")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("pnav rig: error: "), result.stderr
-    assert message in lines[0]
+    assert message in one_line_error("rig", *args, "--policy", "default", "--out", str(tmp_path / "out"))
     assert not (tmp_path / "out" / "rig.json").exists()
 
 
-def test_the_robot_takes_parameters_in_its_range_and_refuses_one_beyond(
-    tmp_path: Path,
-) -> None:
+def test_the_robot_takes_parameters_in_its_range_and_refuses_one_beyond(tmp_path: Path) -> None:
     """GIVEN the ROS 2 robot's parameter hook on a robot's channel (a 360-beam LiDAR, MCL's 3000 particles)
     WHEN amcl is set to 1000 particles, then to 100 (below MCL's floor of 500), then to the 1000 it holds,
     and the controller to 12.5 Hz THEN 1000 is taken with the other knobs as they stood, 100 is refused
@@ -234,3 +234,18 @@ def test_the_robot_takes_parameters_in_its_range_and_refuses_one_beyond(
     ]
     assert channel.settings.max_particles == 1000 and channel.settings.controller_frequency_hz == 12.0
     assert [taken.source for taken in bridge.taken] == ["/amcl", "/amcl", "/controller_server"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--ros2", "bogus=1"], "inputs spec ros2:bogus=1: 'bogus=1' is not KEY=VALUE of a known key"),
+        (["--ros1", "--ros2"], "argument --ros2: not allowed with argument --ros1"),
+    ],
+)
+def test_pnav_agent_ros2_is_inputs_ros2(args: list[str], message: str) -> None:
+    """GIVEN `pnav agent --ros2 OPTIONS` (the rig's agent over ROS 2) with an unknown option, or beside
+    --ros1 WHEN it starts THEN the ros2 source itself refuses the option (--ros2 is --inputs ros2:OPTIONS),
+    or the two sources are refused together: one line, exit 2."""
+    parts = ["--board", "none", "--can", "none", "--dvfs", "none", "--jetson", "none", "--policy", "default"]
+    assert message in one_line_error("agent", "--profile", "turtlebot_waffle", *parts, *args)
