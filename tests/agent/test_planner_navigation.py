@@ -154,8 +154,9 @@ def test_recovery_frees_a_robot_stuck_in_a_tight_pocket() -> None:
     know, 0.4 m wide and open behind: the side walls are inside its footprint circle, so it may neither turn
     on the spot nor drive on
     WHEN it is sent to a goal beyond the pocket
-    THEN the planner RECOVERs (no admissible trajectory), backing off out of the pocket first, then plans
-    round it and reaches the goal, never touching a wall."""
+    THEN the planner RECOVERs (no admissible trajectory), backing off out of the pocket first, straight back
+    with no sideways component (a differential base refuses even 1e-16 m/s), then plans round it and
+    reaches the goal, never touching a wall."""
     room = box_walls(0.0, 0.0, 6.0, 4.0)
     pocket = [(2.3, 1.7, 2.4, 2.3), (1.95, 2.2, 2.4, 2.3), (1.95, 1.7, 2.4, 1.8)]
     world = World(from_rects("room", [*room, *pocket], start_pose=(2.0, 2.0, 0.0)), WAFFLE, seed=6, people=0)
@@ -173,6 +174,7 @@ def test_recovery_frees_a_robot_stuck_in_a_tight_pocket() -> None:
     assert recovering and "no admissible trajectory" in recovering[0].reason
     assert motions[0] is RecoveryMotion.BACK_OFF
     assert min(output.command.twist.linear_x_m_s for output in recovering) < 0.0
+    assert all(output.command.twist.linear_y_m_s == 0.0 for output in recovering)
     assert log.outputs[-1].status is PlannerStatus.GOAL_REACHED, log.failed_reason
     assert world.wall_contact_steps == 0
 

@@ -90,6 +90,7 @@ class SimRobotInputs(RobotInputs):
     apply(settings), close(). poll() returns what the robot's stack has delivered by now_s."""
 
     spec = "sim (in-process)"
+    name = "sim (in-process)"
 
     def __init__(self, channel: RobotChannel) -> None:
         self._channel = channel

@@ -147,14 +147,13 @@ class Recovery:
         """The body-frame unit direction whose straight back-off gains the most clearance without pressing
         closer to anything: backwards or forwards for a differential robot (backwards first), eight
         directions for a mecanum one."""
+        directions: list[tuple[float, float]] = [(-1.0, 0.0), (1.0, 0.0)]  # exact: no sideways crumb
         if self.limits.holonomic:
             angles = math.pi + 2.0 * math.pi * np.arange(DIRECTIONS_MECANUM) / DIRECTIONS_MECANUM
-        else:
-            angles = np.array([math.pi, 0.0])
+            directions = [(math.cos(angle), math.sin(angle)) for angle in angles.tolist()]
         best: tuple[float, float] | None = None
         best_gain = -math.inf
-        for angle in angles.tolist():
-            direction = (math.cos(angle), math.sin(angle))
+        for direction in directions:
             gain = self._straight_gain(pose, direction, self.settings.backoff_distance_m, costmap)
             if gain is not None and gain > best_gain + 1e-6:
                 best, best_gain = direction, gain
