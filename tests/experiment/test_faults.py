@@ -1,5 +1,6 @@
 """Faults in the loop: each scenario as `pnav experiment --fault NAME`, pNav on the TurtleBot3 world in the
-rig, the fault injected at 8 s of simulated time, the run cut at 20 s. Each must end in its defined state
+rig, the fault injected at 8 s of simulated time, the run cut at 20 s (45 s for
+person-ahead). Each must end in its defined state
 (pnav_hil.experiment.faults): the robot stops safely or slows to keep TTC >= t_d, the agent reconnects and
 goes on where it can, and the recording keeps the messages before and after with the gap counted."""
 
@@ -18,6 +19,9 @@ from pnav_hil.experiment.faults import FAULT_NAMES
 pytest.importorskip("pnav_hil.rig", reason="the rig (pnav_hil.rig) is not in this tree")
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 RUN_S = 20.0
+# After the person leaves (13 s) the robot, which had turned to go round the other way, realigns and
+# needs a rotate recovery before it drives on: about 23 s in the TurtleBot3 world (seed 0).
+RUN_S_BY_FAULT = {"person-ahead": 45.0}
 
 
 @pytest.mark.parametrize("fault", FAULT_NAMES)
@@ -40,7 +44,7 @@ def test_a_fault_mid_loop_ends_in_its_defined_state(fault: str, tmp_path: Path, 
                 "--fault",
                 fault,
                 "--max-seconds",
-                str(RUN_S),
+                str(RUN_S_BY_FAULT.get(fault, RUN_S)),
                 "--out",
                 str(out),
             ]

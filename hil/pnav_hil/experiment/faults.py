@@ -16,6 +16,7 @@ import numpy as np
 from pnav.agent.types import FloatArray
 from pnav.errors import PnavError
 from pnav_hil.experiment.series import GroundTruth, Measured, Series
+from pnav_hil.rig.faults import DEFAULT_DURATION_S
 
 # Mid-loop: this many simulated seconds after the start (the robot is driving by then on every world).
 FAULT_AT_S = 8.0
@@ -42,7 +43,7 @@ FAULTS: tuple[Fault, ...] = (
         "the agent reports the link lost, reconnects when the port returns; the telemetry gap is counted "
         "(no readings invented); the board's heartbeat failsafe opens the motor relay, so the robot stops "
         "during the gap and drives on after it",
-        duration_s=2.0,
+        duration_s=DEFAULT_DURATION_S["serial-unplug"],
     ),
     Fault(
         "drive-heartbeat",
@@ -62,9 +63,10 @@ FAULTS: tuple[Fault, ...] = (
     ),
     Fault(
         "person-ahead",
-        "a person steps in front of the robot",
+        "a person steps in front of the robot for 5 s",
         "the coordinator caps the speed (or stops the robot) so that the measured TTC stays >= t_d; the "
         "loop goes on once the person has passed",
+        duration_s=DEFAULT_DURATION_S["person-ahead"],
     ),
 )
 FAULT_NAMES = tuple(fault.name for fault in FAULTS)

@@ -62,7 +62,7 @@ def power_model_path(profile_name: str) -> Path:
     """The rig's trained power predictor of the profile (trained once from the virtual robot's profiling
     run and cached under the build folder): the agent's in the pNav cases, and the one whose e2e accuracy
     the report judges in every case."""
-    from pnav_hil.rig.run import power_model_for  # type: ignore[import-not-found]
+    from pnav_hil.rig.run import power_model_for
 
     return Path(power_model_for(profile_name))
 
@@ -73,7 +73,7 @@ def prepare(options: ExperimentOptions) -> None:
 
 
 def rig_faults(options: ExperimentOptions) -> tuple[Any, ...]:
-    from pnav_hil.rig.faults import FaultSpec  # type: ignore[import-not-found]
+    from pnav_hil.rig.faults import FaultSpec
 
     if options.fault is None:
         return ()
@@ -84,8 +84,8 @@ def run_case_in_rig(options: ExperimentOptions, case: Case, out_dir: Path) -> Ca
     """One case: `pnav rig`'s run (lock-step, the agent's code in the loop) into out_dir."""
     from pnav.agent.power_model import load_power_model
     from pnav_hil.experiment.runner import CaseRun
-    from pnav_hil.rig.assembly import RigConfig  # type: ignore[import-not-found]
-    from pnav_hil.rig.run import run_rig  # type: ignore[import-not-found]
+    from pnav_hil.rig.assembly import RigConfig
+    from pnav_hil.rig.run import run_rig
 
     world = options.world
     model_path = power_model_path(world.profile_name)

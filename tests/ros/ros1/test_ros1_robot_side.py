@@ -102,6 +102,17 @@ def test_the_loop_closes_through_ros(ros_graph: RosGraph) -> None:
         "move_base's server to take 30 Hz",
     )
     wait_until(lambda: {"yolo_wait": 150} in taken(), WAIT_S, "the detector to get yolo_wait")
+    for event in ("Plan", "MapUpdate", "Goals", "CameraFrame", "Detections"):
+        wait_until(
+            lambda event=event: [r for r in node.json_lines() if r.get("event") == event],  # type: ignore[misc]
+            WAIT_S,
+            f"a {event} event",
+        )
+    wait_until(
+        lambda: {r["kind"] for r in node.json_lines() if r.get("event") == "Plan"} == {"global", "local"},
+        WAIT_S,
+        "both plans",
+    )
     cloud = [r for r in node.json_lines() if r.get("event") == "ParticleCloud"][-1]
     assert cloud["x_m_len"] == 3 and np.isclose(cloud["x_m"][1] - cloud["x_m"][0], 0.05)
     plans = {r["kind"] for r in node.json_lines() if r.get("event") == "Plan"}

@@ -14,7 +14,10 @@ of `person_radius`) and, when `camera` names one, a camera's CameraInfo (one Cam
 a camera each odometry message stands for a frame, as the bag replay does).
 
 Stamps: a message's header stamp (ROS time) moved onto the agent's clock by the offset between the two
-clocks at the poll. A stamp in the future (beyond `future_tolerance_s`), far in the past (beyond
+clocks. The offset is measured at each poll, late by however long the poll took to start after the
+agent read its clock: the largest offset measured is kept (the least late), and a measurement more than
+OFFSET_STEP_S below it is taken as a clock step (an NTP correction), so that two messages in order on the
+robot stay in order here. A stamp in the future (beyond `future_tolerance_s`), far in the past (beyond
 `max_age_s`: simulated time, a clock that is off) or zero is replaced by the DDS source timestamp, and
 counted and reported once per topic; a message older than the last one taken on its topic is dropped and
 counted (the agent never sees a topic go back in time). No stamp is later than the poll's time.
@@ -58,6 +61,7 @@ LOG = logging.getLogger("pnav.ros2")
 PROFILE_TABLE = "ros2"
 DEFAULT_FUTURE_TOLERANCE_S = 0.05
 DEFAULT_MAX_AGE_S = 10.0
+OFFSET_STEP_S = 0.05
 TAKE_LIMIT = 512
 AMCL_REINITIALIZES = (
     "max_particles",
@@ -202,6 +206,7 @@ class Ros2Inputs(RobotInputs):
         self._wanted: dict[str, dict[str, Any]] = {}
         self._type_errors: set[tuple[str, str]] = set()
         self._now_s = -math.inf  # the last poll's time: the parameter clients run on the agent's clock
+        self._offset_s: float | None = None  # agent clock - ROS time
         self._last_cloud: Any = None
         self._initial_pose: Any = None
         self._initial_pose_due = False  # a confirmed change waits for the first particle cloud
@@ -287,7 +292,14 @@ class Ros2Inputs(RobotInputs):
         self._now_s = now_s
         self._check_types()
         wall_s = self.ros_time()
-        offset_s = now_s - wall_s
+        measured_s = now_s - wall_s
+        if (
+            self._offset_s is None
+            or measured_s > self._offset_s
+            or self._offset_s - measured_s > OFFSET_STEP_S
+        ):
+            self._offset_s = measured_s
+        offset_s = self._offset_s
         events: list[InputEvent] = []
         for role, reader in self._readers.items():
             state = self.topics[role]
