@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -229,6 +230,28 @@ def test_board_that_forgot_the_host_is_handshaken_again() -> None:
         core.receive(peer.frame(wire.Telemetry(timestamp_us=seq * 1000, sample_seq=seq, channel_mask=1)), 0.3)
     assert core.counters.board_resets == 1
     assert any(isinstance(event, BoardReset) for event in core.take_events())
+
+
+@pytest.mark.parametrize(
+    ("before_ms", "after_ms", "reset"),
+    [(60_000, 120, True), (60_000, 60_100, False), ((1 << 32) - 1_000, 500, False)],
+    ids=["uptime-back", "uptime-on", "uptime-wrapped"],
+)
+def test_a_restart_whose_boot_announcement_was_lost_is_still_counted(
+    before_ms: int, after_ms: int, reset: bool
+) -> None:
+    """GIVEN a connected core that has seen a STATUS WHEN the next STATUS says `waiting` with an uptime
+    below the last one (the board restarted and its boot announcement was torn by the reset) THEN it
+    counts a board reset and handshakes again; with the uptime going on, or wrapping past 2^32 ms, it is a
+    re-handshake, not a reset."""
+    core, peer = LinkCore(), Peer()
+    connect(core, peer)
+    core.receive(peer.frame(wire.Status(uptime_ms=before_ms, link_state=wire.LinkState.CONNECTED)), 0.1)
+    core.take_events()
+    core.receive(peer.frame(wire.Status(uptime_ms=after_ms, link_state=wire.LinkState.WAITING)), 0.2)
+    assert core.state is LinkState.HANDSHAKING
+    assert (core.counters.board_resets, core.counters.rehandshakes) == ((1, 0) if reset else (0, 1))
+    assert any(isinstance(event, BoardReset) for event in core.take_events()) is reset
 
 
 @settings(max_examples=200)

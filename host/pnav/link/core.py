@@ -211,6 +211,15 @@ class TimestampUnwrapper:
         return raw + self.offset
 
 
+UPTIME_WRAP_MARGIN_MS = 1 << 28  # about 3 days either side of the u32 wrap at 49.7 days
+
+
+def _uptime_went_back(previous_ms: int, uptime_ms: int) -> bool:
+    """True when a STATUS's uptime_ms is below the previous one, other than by wrapping past 2^32 ms."""
+    wrapped = previous_ms >= (1 << 32) - UPTIME_WRAP_MARGIN_MS and uptime_ms < UPTIME_WRAP_MARGIN_MS
+    return uptime_ms < previous_ms and not wrapped
+
+
 class LinkCore:
     def __init__(self, settings: LinkSettings | None = None) -> None:
         self.settings = settings or LinkSettings()
@@ -597,14 +606,20 @@ class LinkCore:
         elif msg_id == wire.MsgId.ACK or msg_id == wire.MsgId.NAK:
             self._answer(msg_id, message, now_s)
         elif msg_id == wire.MsgId.STATUS:
+            previous = self.last_status
             self.last_status = message
             self._events.append(StatusReceived(message))
             if state is LinkState.CONNECTED and message.link_state != wire.LinkState.CONNECTED:
+                # A board whose uptime went backwards restarted, even when its boot announcement was lost
+                # (a reset in the middle of a frame tears the next one).
+                restarted = previous is not None and _uptime_went_back(previous.uptime_ms, message.uptime_ms)
                 self._board_reset(
                     now_s,
                     0,
-                    f"the board reports link state {message.link_state.name.lower()}",
-                    restarted=False,
+                    "the board's uptime went backwards (a restart)"
+                    if restarted
+                    else f"the board reports link state {message.link_state.name.lower()}",
+                    restarted=restarted,
                 )
         elif msg_id == wire.MsgId.FAULT:
             self._events.append(FaultReceived(message, self._unwrap.unwrap(message.timestamp_us)))
