@@ -12,6 +12,7 @@ import math
 import random
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -75,13 +76,30 @@ def brute_force_worst_ms(cpu_mhz: float, gpu_mhz: float, yolo_wait_ms: float = 0
     )
 
 
+FASTEST_ROW = min(TABLE.pairs, key=lambda row: brute_force_worst_ms(row.cpu_mhz, row.gpu_mhz))
+SLOWDOWN = 1.0 + COORDINATOR.config.max_cpu_slowdown_pct / 100.0
+
+
+def within_slowdown(row: Any) -> bool:
+    """Localization and costmap + planner (worst case) within the profile's slowdown of the fastest row."""
+    return (
+        row.slam_worst_ms <= FASTEST_ROW.slam_worst_ms * SLOWDOWN
+        and row.costmap_worst_ms + row.planner_worst_ms
+        <= (FASTEST_ROW.costmap_worst_ms + FASTEST_ROW.planner_worst_ms) * SLOWDOWN
+    )
+
+
 def brute_force_feasible(t_c_s: float) -> list[tuple[float, float, float]]:
-    """(P_ES, cpu, gpu) of every pair keeping t_c - delays - P >= t_d."""
+    """(P_ES, cpu, gpu) of every pair keeping t_c - delays - P >= t_d and the CPU tasks' pace."""
     return [
         (PREDICTOR.total_w(row.cpu_mhz, row.gpu_mhz), row.cpu_mhz, row.gpu_mhz)
         for row in TABLE.pairs
         if t_c_s - brute_force_worst_ms(row.cpu_mhz, row.gpu_mhz) / 1000.0 - PERIOD_S >= T_D_S
+        and within_slowdown(row)
     ]
+
+
+CHEAPEST_IN_OPEN_SPACE = min(brute_force_feasible(math.inf))[1:]
 
 
 SAVING = ModeState(mode=Mode.POWER_SAVING)
@@ -225,10 +243,8 @@ def test_ttc_floor_holds_when_an_obstacle_appears_ahead(arc_given: bool) -> None
             if speed_mps > 0.0:
                 lowest_ttc_s = min(lowest_ttc_s, (obstacle_m - position_m) / speed_mps)
     before = [d for d in decisions if d.stamp_s < appear_s]
-    assert before[-1].mode is Mode.POWER_SAVING and (before[-1].cpu_mhz, before[-1].gpu_mhz) == (
-        1190.4,
-        420.75,
-    )
+    assert before[-1].mode is Mode.POWER_SAVING
+    assert (before[-1].cpu_mhz, before[-1].gpu_mhz) == CHEAPEST_IN_OPEN_SPACE
     after = [d for d in decisions if d.stamp_s >= appear_s]
     assert any((d.cpu_mhz, d.gpu_mhz) == (2265.6, 1377.0) and not d.constraint_met for d in after)
     assert after[-1].velocity_cap_mps == 0.0 and speed_mps == 0.0
@@ -321,11 +337,14 @@ def test_parameters_are_the_modes_rows_within_the_papers_ranges() -> None:
         assert config.power_saving.max_particles < config.performance.max_particles
         assert config.power_saving.controller_frequency_hz < config.performance.controller_frequency_hz
         assert config.performance.yolo_wait_ms == 0 and config.performance.planner_theta == 0.0
-    # Little slack: the wait shrinks to what the detector branch can still afford.
-    decision, _ = decide(COORDINATOR, inputs(0.0, 3.0), SAVING)
+    # Little slack (50 ms above what the cheapest pair needs): the wait shrinks to what the detector
+    # branch can still afford.
+    t_c_s = COORDINATOR.required_ttc_horizon_s + 0.05
+    decision, _ = decide(COORDINATOR, inputs(0.0, t_c_s), SAVING)
+    assert decision.constraint_met
     assert 0 <= decision.yolo_wait_ms < COORDINATOR.config.power_saving.yolo_wait_ms
     with_more = brute_force_worst_ms(decision.cpu_mhz, decision.gpu_mhz, decision.yolo_wait_ms + 2)
-    assert 3.0 - with_more / 1000.0 - PERIOD_S < T_D_S
+    assert t_c_s - with_more / 1000.0 - PERIOD_S < T_D_S
 
 
 def test_walls_beside_a_corridor_raise_the_clocks_but_do_not_stop_the_robot() -> None:
@@ -348,13 +367,33 @@ def test_walls_beside_a_corridor_raise_the_clocks_but_do_not_stop_the_robot() ->
     assert 0.0 < decision.velocity_cap_mps < (2.0 - 0.5 * PERIOD_S) / T_D_S, decision.reason
 
 
+def test_power_saving_lowers_the_gpu_and_keeps_the_cpu_tasks_pace() -> None:
+    """GIVEN open space in power saving WHEN the profile allows the CPU tasks 6 % of slowdown THEN the
+    coordinator runs the GPU at its lowest level and a CPU clock whose localization and costmap + planner
+    (worst case) are within 6 % of the fastest pair's: 2188.8 / 420.75 MHz on the AGX Xavier, about 17 W
+    below full performance; WHEN the profile sets no limit THEN the cheapest pair of all, 1190.4 / 420.75."""
+    open_space = inputs(0.0, math.inf, window_s=WINDOW_S)
+    paced, _ = decide(COORDINATOR, open_space, SAVING)
+    assert COORDINATOR.config.max_cpu_slowdown_pct == 6.0
+    assert (paced.cpu_mhz, paced.gpu_mhz) == (2188.8, 420.75) == CHEAPEST_IN_OPEN_SPACE
+    assert within_slowdown(TABLE.at(paced.cpu_mhz, paced.gpu_mhz))
+    assert PREDICTOR.total_w(2265.6, 1377.0) - paced.predicted_power_w > 15.0
+    unlimited = Coordinator(
+        replace(COORDINATOR.config, max_cpu_slowdown_pct=math.inf), COORDINATOR.timeline, PREDICTOR
+    )
+    cheapest, _ = decide(unlimited, open_space, SAVING)
+    assert (cheapest.cpu_mhz, cheapest.gpu_mhz) == (1190.4, 420.75)
+    assert cheapest.predicted_power_w < paced.predicted_power_w
+
+
 def test_an_infinite_ttc_counts_as_the_window() -> None:
     """GIVEN no obstacle in the TTC window WHEN the window is at least required_ttc_horizon_s
     THEN power saving runs the cheapest pair; WHEN it is shorter THEN a dearer pair, and no velocity cap."""
-    cheapest = COORDINATOR.pairs_by_power[0]
+    cheapest = COORDINATOR.cheapest_allowed
     window_s = COORDINATOR.required_ttc_horizon_s
     decision, _ = decide(COORDINATOR, inputs(0.0, math.inf, window_s=window_s + 1e-6), SAVING)
-    assert (decision.cpu_mhz, decision.gpu_mhz) == (cheapest.cpu_mhz, cheapest.gpu_mhz) == (1190.4, 420.75)
+    assert (decision.cpu_mhz, decision.gpu_mhz) == (cheapest.cpu_mhz, cheapest.gpu_mhz)
+    assert (cheapest.cpu_mhz, cheapest.gpu_mhz) == CHEAPEST_IN_OPEN_SPACE
     shorter, _ = decide(COORDINATOR, inputs(0.0, math.inf, window_s=window_s - 0.05), SAVING)
     assert shorter.predicted_power_w > decision.predicted_power_w
     assert math.isinf(shorter.velocity_cap_mps)

@@ -132,7 +132,7 @@ def test_pnav_writes_the_coordinators_clocks_to_sysfs(hall: HallRun) -> None:
     saving = [s for s in pinned if int(s["policy0/scaling_max_freq"]) < 2265600]
     assert saving, "the coordinator never lowered the clocks"
     assert all(int(s[f"policy{p}/scaling_max_freq"]) in CPU_LEVELS_KHZ for s in pinned for p in (0, 2, 4, 6))
-    assert (1190.4, 420.75) in hall.decisions
+    assert (2188.8, 420.75) in hall.decisions  # the lowest GPU at the CPU that keeps the tasks' pace
     assert NavigationSettings(500, 30, 200, 10) in hall.inputs.applied
     assert NavigationSettings(3000, 180, 0, 30) in hall.inputs.applied
 
@@ -207,7 +207,8 @@ def test_pnav_train_reads_every_series_of_the_agents_bag(hall: HallRun) -> None:
     assert float(np.max(recording.motor_w)) > 15.0
     assert set(recording.jetson_rails_w) >= {"CPU", "GPU", "SOC", "VDDRQ", "SYS5V"}
     assert len(recording.jetson_s) >= 9 * HALL_RUN_S
-    assert float(np.min(recording.cpu_mhz)) < 1200.0 and float(np.max(recording.cpu_mhz)) > 2260.0
+    assert float(np.min(recording.cpu_mhz)) < 2200.0 and float(np.max(recording.cpu_mhz)) > 2260.0
+    assert float(np.min(recording.gpu_mhz)) < 430.0 and float(np.max(recording.gpu_mhz)) > 1370.0
     assert recording.end_s - recording.start_s == pytest.approx(HALL_RUN_S, abs=1.0)
     with pytest.raises(TrainingError) as error:
         train([hall.bag], load_profile("donkey"))

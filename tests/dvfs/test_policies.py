@@ -108,4 +108,6 @@ def test_pnav_applies_the_coordinators_choice(jetson: VirtualJetson) -> None:
             pairs.append((decision.cpu_mhz, decision.gpu_mhz))
         assert policy.step(6.0) is None  # no decision: nothing written, the watchdog fed
     changes = 1 + sum(1 for a, b in itertools.pairwise(pairs) if a != b)
-    assert writes == changes >= 3 and (1190.4, 420.75) in pairs and pairs[-1] == (2265.6, 1377.0)
+    cheapest = coordinator.cheapest_allowed
+    assert writes == changes >= 3 and (cheapest.cpu_mhz, cheapest.gpu_mhz) in pairs
+    assert pairs[-1] == (2265.6, 1377.0)

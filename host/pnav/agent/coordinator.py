@@ -49,6 +49,7 @@ COORDINATOR_KEYS: tuple[str, ...] = (
     "confidence_min",
     "confidence_hysteresis",
     "power_saving_hold_s",
+    "max_cpu_slowdown_pct",
     "power_saving",
     "performance",
     "dvfs",
@@ -196,6 +197,9 @@ class CoordinatorConfig:
     power_saving_hold_s: float
     power_saving: ModeParameters
     performance: ModeParameters
+    # The cheapest pair may slow the CPU-bound tasks (localization, costmap, local planner: worst case) by
+    # at most this much against the fastest pair: the clocks that save power are the GPU's, as in the paper.
+    max_cpu_slowdown_pct: float = math.inf
 
     @classmethod
     def from_profile(cls, profile: Profile) -> CoordinatorConfig:
@@ -213,6 +217,7 @@ class CoordinatorConfig:
             confidence_min=section.get_float("confidence_min", minimum=0.0, unit="1/m^2"),
             confidence_hysteresis=section.get_float("confidence_hysteresis", minimum=0.0, unit="1/m^2"),
             power_saving_hold_s=section.get_float("power_saving_hold_s", minimum=0.0, maximum=60.0, unit="s"),
+            max_cpu_slowdown_pct=section.get_float("max_cpu_slowdown_pct", math.inf, minimum=0.0, unit="%"),
             power_saving=ModeParameters.from_section(section.section("power_saving")),
             performance=ModeParameters.from_section(section.section("performance")),
         )
@@ -336,9 +341,24 @@ class Coordinator:
         )
 
     @property
+    def cheapest_allowed(self) -> _Pair:
+        """The cheapest pair within max_cpu_slowdown_pct (the fastest pair always is)."""
+        return next(pair for pair in self.pairs_by_power if self.cpu_tasks_within_slowdown(pair))
+
+    def cpu_tasks_within_slowdown(self, pair: _Pair) -> bool:
+        """Whether the pair keeps localization and costmap + local planner (worst case) within
+        max_cpu_slowdown_pct of the fastest pair's."""
+        factor = 1.0 + self.config.max_cpu_slowdown_pct / 100.0
+        fastest = self.fastest
+        return (
+            pair.slam_ms <= fastest.slam_ms * factor
+            and pair.costmap_planner_ms <= fastest.costmap_planner_ms * factor
+        )
+
+    @property
     def required_ttc_horizon_s(self) -> float:
         """The shortest TTC horizon with which the cheapest pair can be chosen in open space."""
-        cheapest = self.pairs_by_power[0]
+        cheapest = self.cheapest_allowed
         return self.config.t_d_s + self.ttc_period_s + (self.dt0_worst_ms + cheapest.worst_ms(0)) / 1000.0
 
     def decide(self, inputs: CoordinatorInputs) -> Decision:
@@ -403,7 +423,7 @@ def decide(
     chosen: _Pair | None = None
     if parameters.frequencies is FrequencyChoice.OPTIMISE:
         for pair in coordinator.pairs_by_power:
-            if pair.worst_ms(0) <= budget_ms:
+            if pair.worst_ms(0) <= budget_ms and coordinator.cpu_tasks_within_slowdown(pair):
                 chosen = pair
                 break
     elif coordinator.fastest.worst_ms(0) <= budget_ms:

@@ -1116,8 +1116,8 @@ class Agent:
             )
         if self.coordinator is None:
             return
-        # The coordinator's t_c is the window's worst case divided by the drives' V_max (the paper's
-        # f_d / V_max); its horizon is the TTC's search horizon; the velocity cap guards the robot's arc.
+        # The coordinator's t_c is the TTC on the robot's way (its current motion, or straight ahead at
+        # V_max at rest; docs/pnav.md says why not the window's worst case); its horizon is the TTC's.
         inputs = CoordinatorInputs(
             stamp_s=scan.stamp_s,
             fov_overlap=self._fov_overlap,
@@ -1125,10 +1125,10 @@ class Agent:
             planner_progressing=trend is PlanTrend.PROGRESS,
             planner_deviating=trend is PlanTrend.DEVIATION,
             planner_status=status,
-            ttc_s=estimate.ttc_window_s,
+            ttc_s=estimate.path_ttc_s,
             ttc_horizon_s=self.collision.config.horizon_s,
             speed_mps=speed,
-            ttc_speed_mps=self.collision.config.max_linear_m_s,
+            ttc_speed_mps=estimate.path_speed_m_s,
             path_ttc_s=estimate.path_ttc_s,
             path_speed_mps=estimate.path_speed_m_s,
         )
