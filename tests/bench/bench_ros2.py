@@ -35,12 +35,19 @@ sys.path.insert(0, str(REPO / "host"))
 
 from pnav.agent.types import LaserScan, ParticleCloud  # noqa: E402
 from pnav.ros.ros2 import convert, msgs  # noqa: E402
-from pnav.ros.ros2.dds import SENSOR_DATA, DdsConfig, Participant, topic_name, wait_until  # noqa: E402
+from pnav.ros.ros2.dds import (  # noqa: E402
+    SENSOR_DATA,
+    DdsConfig,
+    DomainLock,
+    Participant,
+    topic_name,
+    wait_until,
+)
 from pnav.ros.ros2.parameters import Outcome, ParameterServer, SetParametersClient  # noqa: E402
 
 BATCHES = 7
 LATENCY_SAMPLES = 100
-BENCH_DOMAIN = 231  # tests/ros/ros2 take 100..232 by lock; the bench locks its own the same way
+FIRST_BENCH_DOMAIN = 100  # held as tests/ros/ros2 hold theirs (DomainLock), so neither sees the other
 PUBLISHER = textwrap.dedent(
     """
     import sys, time, numpy as np
@@ -70,16 +77,6 @@ def per_call_s(function: Callable[[], Any], calls: int) -> float:
             function()
         means.append((time.process_time() - started) / calls)
     return statistics.median(means)
-
-
-def _domain_lock() -> Any:
-    import fcntl
-
-    lock_dir = Path(tempfile.gettempdir()) / "pnav-dds-domains"
-    lock_dir.mkdir(exist_ok=True)
-    handle = (lock_dir / f"{BENCH_DOMAIN}.lock").open("w")
-    fcntl.flock(handle, fcntl.LOCK_EX)  # waits for a test holding it
-    return handle
 
 
 def latency(config: DdsConfig) -> list[float]:
@@ -181,9 +178,9 @@ def run() -> list[dict[str, Any]]:
             "note": "for comparison: why particles take the numpy path; CPU time",
         }
     )
-    lock = _domain_lock()
+    lock = DomainLock.free(FIRST_BENCH_DOMAIN, "wait for the ROS 2 tests to finish")
     try:
-        config = DdsConfig.loopback(BENCH_DOMAIN)
+        config = DdsConfig.loopback(lock.domain)
         delays = sorted(latency(config))
         results.append(
             {

@@ -29,14 +29,11 @@ from __future__ import annotations
 
 import abc
 import contextlib
-import fcntl
 import math
 import os
-import random
 import signal
 import socket
 import subprocess
-import tempfile
 import threading
 import time
 from collections import Counter, deque
@@ -62,9 +59,8 @@ ROSCORE = Path("/usr/bin/roscore")
 MASTER_START_S = 30.0  # roscore takes 1-2 s on a quiet machine, far more on a loaded one
 MASTER_STOP_S = 10.0
 ROS1_NODE = "rig_robot"
-# ROS 2: a domain id held with an flock on the file the ROS 2 tests lock, so a rig and those tests (and
-# two rigs) never share a domain; 0, ROS 2's default, is left to anything else on the machine.
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "pnav-dds-domains"
+# ROS 2: a domain id held as the ROS 2 tests hold theirs (pnav.ros.ros2.dds.DomainLock), so a rig and
+# those tests (and two rigs) never share a domain; 0, ROS 2's default, is left to anything else.
 FIRST_RIG_DOMAIN = 1
 CAMERA_TOPIC = "/camera/color/camera_info"  # ROS 2 (the ROS 1 side uses the stack's default topic)
 ROS2_AGENT_OPTIONS = f"config=loopback,camera={CAMERA_TOPIC}"
@@ -547,40 +543,6 @@ class Ros1Bridge(RobotOnBus):
 # ------------------------------------------------------------------------------------------------ ROS 2
 
 
-class DomainLock:
-    """A ROS domain id held by this process: an flock on DOMAIN_LOCK_DIR/<id>.lock (the ROS 2 tests' lock
-    files), released at close."""
-
-    def __init__(self, domain: int, handle: IO[str]) -> None:
-        self.domain = domain
-        self._handle = handle
-
-    @classmethod
-    def free(cls) -> DomainLock:
-        from pnav.ros.ros2.dds import MAX_DOMAIN_ID
-
-        DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
-        candidates = list(range(FIRST_RIG_DOMAIN, MAX_DOMAIN_ID + 1))
-        random.Random(os.getpid()).shuffle(candidates)
-        for domain in candidates:
-            handle = (DOMAIN_LOCK_DIR / f"{domain}.lock").open("w")
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                handle.close()
-                continue
-            return cls(domain, handle)
-        raise PnavError(
-            f"every ROS domain id {FIRST_RIG_DOMAIN}..{MAX_DOMAIN_ID} is held on this machine",
-            "give one with --ros2 DOMAIN",
-        )
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):
-            fcntl.flock(self._handle, fcntl.LOCK_UN)
-        self._handle.close()
-
-
 class Ros2Bridge(RobotOnBus):
     """The robot as a Nav2 robot is on a ROS 2 domain: loopback only (127.0.0.1, multicast off), its own
     domain id unless given."""
@@ -598,7 +560,7 @@ class Ros2Bridge(RobotOnBus):
     ) -> None:
         super().__init__(channel, now_s, offset_s=offset_s, work=work)
         self.domain = domain
-        self._lock: DomainLock | None = None
+        self._lock: Any = None  # pnav.ros.ros2.dds.DomainLock (imported with cyclonedds)
         self.participant: Any = None
         self.robot: Any = None
 
@@ -610,7 +572,9 @@ class Ros2Bridge(RobotOnBus):
         from pnav.ros.ros2.robot import RobotTopics, Ros2Robot
 
         if self.domain is None:
-            self._lock = DomainLock.free()
+            from pnav.ros.ros2.dds import DomainLock
+
+            self._lock = DomainLock.free(FIRST_RIG_DOMAIN, "give one with --ros2 DOMAIN")
             self.domain = self._lock.domain
         settings = self.channel.settings
         self.participant = Participant(DdsConfig.loopback(self.domain))

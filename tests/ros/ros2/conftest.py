@@ -7,11 +7,8 @@ uses 127.0.0.1 only, with multicast off and unicast discovery to 127.0.0.1.
 
 from __future__ import annotations
 
-import fcntl
 import os
-import random
 import sys
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,13 +16,13 @@ import pytest
 
 pytest.importorskip("cyclonedds")
 
-from pnav.ros.ros2.dds import MAX_DOMAIN_ID, DdsConfig
+from pnav.errors import PnavError
+from pnav.ros.ros2.dds import DdsConfig, DomainLock
 
 HERE = str(Path(__file__).resolve().parent)
 if HERE not in sys.path:  # the tests' helpers (ros2_peers) import by name
     sys.path.insert(0, HERE)
 
-LOCK_DIR = Path(tempfile.gettempdir()) / "pnav-dds-domains"
 FIRST_TEST_DOMAIN = 100  # 0 (ROS 2's default) and the low ids stay free for anything else on the machine
 TEST_LEASE_S = 3.0  # a killed peer's endpoints go away after this (Cyclone's default is 10 s)
 
@@ -33,23 +30,14 @@ TEST_LEASE_S = 3.0  # a killed peer's endpoints go away after this (Cyclone's de
 @pytest.fixture
 def dds_domain() -> Iterator[int]:
     """A DDS domain id held by this test alone."""
-    LOCK_DIR.mkdir(exist_ok=True)
-    candidates = list(range(FIRST_TEST_DOMAIN, MAX_DOMAIN_ID + 1))
-    random.Random(os.getpid()).shuffle(candidates)
-    for domain in candidates:
-        handle = (LOCK_DIR / f"{domain}.lock").open("w")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        try:
-            yield domain
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-            handle.close()
-        return
-    pytest.fail(f"every DDS test domain {FIRST_TEST_DOMAIN}..{MAX_DOMAIN_ID} is held by another test")
+    try:
+        lock = DomainLock.free(FIRST_TEST_DOMAIN, "wait for the other test runs to finish")
+    except PnavError as error:
+        pytest.fail(str(error))
+    try:
+        yield lock.domain
+    finally:
+        lock.close()
 
 
 @pytest.fixture

@@ -17,13 +17,17 @@ on the one computer (ROS_LOCALHOST_ONLY=1): 127.0.0.1 only, no multicast, the pe
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
+import random
 import re
+import tempfile
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Generic, TypeVar
+from typing import IO, Any, Generic, TypeVar
 from xml.sax.saxutils import escape
 
 from pnav.errors import PnavError
@@ -49,6 +53,9 @@ TOPIC_PREFIX = "rt"
 REQUEST_PREFIX = "rq"
 REPLY_PREFIX = "rr"
 MAX_DOMAIN_ID = 232  # the highest id whose RTPS ports fit in 16 bits with Cyclone's default port mapping
+# A domain id is held with an flock on DOMAIN_LOCK_DIR/<id>.lock: the rig, the tests and the benchmarks on
+# one machine (in any worktree) never share a domain, so none sees another's participants.
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "pnav-dds-domains"
 DEFAULT_MAX_PARTICIPANT_INDEX = 32  # unicast discovery probes these participant indices on each peer
 LOOPBACK_ADDRESS = "127.0.0.1"
 UINT64_MASK = (1 << 64) - 1
@@ -584,3 +591,33 @@ def user_data_value(endpoint: DcpsEndpoint, key: str) -> str | None:
 
 def split_peers(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in re.split(r"[+ ]", text) if part.strip())
+
+
+class DomainLock:
+    """A ROS domain id held by this process (an flock on DOMAIN_LOCK_DIR/<id>.lock) until close()."""
+
+    def __init__(self, domain: int, handle: IO[str]) -> None:
+        self.domain = domain
+        self._handle = handle
+
+    @classmethod
+    def free(cls, first_domain: int, fix: str) -> DomainLock:
+        """A domain id in first_domain..MAX_DOMAIN_ID that nobody on this machine holds; fix: what the
+        one-line error says when every id is held."""
+        DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+        candidates = list(range(first_domain, MAX_DOMAIN_ID + 1))
+        random.Random(os.getpid()).shuffle(candidates)
+        for domain in candidates:
+            handle = (DOMAIN_LOCK_DIR / f"{domain}.lock").open("w")
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                handle.close()
+                continue
+            return cls(domain, handle)
+        raise PnavError(f"every ROS domain id {first_domain}..{MAX_DOMAIN_ID} is held on this machine", fix)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            fcntl.flock(self._handle, fcntl.LOCK_UN)
+        self._handle.close()
