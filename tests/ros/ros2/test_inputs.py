@@ -23,7 +23,7 @@ from pnav.clock import MonotonicClock
 from pnav.errors import PnavError
 from pnav.ros.ros2 import msgs
 from pnav.ros.ros2.dds import DdsConfig, Participant, topic_name
-from pnav.ros.ros2.inputs import Ros2Inputs, Ros2Settings
+from pnav.ros.ros2.inputs import OFFSET_STEP_S, ClockOffset, Ros2Inputs, Ros2Settings
 from pnav.ros.ros2.parameters import Outcome
 
 WAIT_S = 30.0
@@ -232,3 +232,18 @@ def test_the_robot_vanishes_and_returns(dds_env: dict[str, str], inputs: Ros2Inp
         assert of(events, MapUpdate)  # the new robot's map, transient local, reaches the running agent
     finally:
         second.stop()
+
+
+def test_the_clock_offset_keeps_the_least_late_measurement_and_follows_a_step() -> None:
+    """GIVEN offsets measured at each poll, each late by how long the poll took to start (0-8 ms of jitter)
+    WHEN two messages 1 ms apart on the robot are stamped across two polls THEN they stay in order (the
+    least-late offset is kept, not the newest); WHEN the clock steps by 0.5 s THEN the offset follows."""
+    offset = ClockOffset()
+    true_offset_s = 100.0
+    lateness_s = [0.004, 0.0, 0.008, 0.002, 0.006]
+    kept = [offset.update(true_offset_s - late) for late in lateness_s]
+    assert kept == [100.0 - 0.004, 100.0, 100.0, 100.0, 100.0]
+    first, second = 5.000 + kept[1], 5.001 + kept[2]  # header stamps 1 ms apart, converted in two polls
+    assert second > first
+    stepped = offset.update(true_offset_s - 0.5)
+    assert stepped == true_offset_s - 0.5 and OFFSET_STEP_S < 0.5

@@ -180,6 +180,20 @@ class TopicState:
     warned: set[str] = field(default_factory=set)
 
 
+class ClockOffset:
+    """The offset between two clocks from measurements that can only be late (a poll starts some time after
+    the agent read its clock): the largest measured is kept; one more than OFFSET_STEP_S below it is a
+    clock step and taken as it is."""
+
+    def __init__(self) -> None:
+        self.offset_s: float | None = None
+
+    def update(self, measured_s: float) -> float:
+        if self.offset_s is None or measured_s > self.offset_s or self.offset_s - measured_s > OFFSET_STEP_S:
+            self.offset_s = measured_s
+        return self.offset_s
+
+
 class Ros2Inputs(RobotInputs):
     """The ROS 2 robot's inputs and knobs over DDS (module docstring)."""
 
@@ -206,7 +220,7 @@ class Ros2Inputs(RobotInputs):
         self._wanted: dict[str, dict[str, Any]] = {}
         self._type_errors: set[tuple[str, str]] = set()
         self._now_s = -math.inf  # the last poll's time: the parameter clients run on the agent's clock
-        self._offset_s: float | None = None  # agent clock - ROS time
+        self._offset = ClockOffset()  # agent clock - ROS time
         self._last_cloud: Any = None
         self._initial_pose: Any = None
         self._initial_pose_due = False  # a confirmed change waits for the first particle cloud
@@ -292,14 +306,7 @@ class Ros2Inputs(RobotInputs):
         self._now_s = now_s
         self._check_types()
         wall_s = self.ros_time()
-        measured_s = now_s - wall_s
-        if (
-            self._offset_s is None
-            or measured_s > self._offset_s
-            or self._offset_s - measured_s > OFFSET_STEP_S
-        ):
-            self._offset_s = measured_s
-        offset_s = self._offset_s
+        offset_s = self._offset.update(now_s - wall_s)
         events: list[InputEvent] = []
         for role, reader in self._readers.items():
             state = self.topics[role]
