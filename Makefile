@@ -10,6 +10,13 @@ BUILD ?= build
 NATIVE_BUILD := $(BUILD)/native
 SYSTEM_PYTHON ?= /usr/bin/python3
 
+# ROS 1 from Debian (ros_comm 1.15.15) for the system interpreter: roscore, rospy, rosbag, rostopic, rosparam,
+# dynamic_reconfigure and the messages of the paper's navigation stack (pnav agent --ros1, tests/ros/ros1).
+# Defined before APT_PACKAGES, which := expands at once.
+ROS1_APT_PACKAGES := python3-roslaunch python3-rosmaster rosout python3-rospy python3-rosbag \
+	python3-rostopic python3-rosparam python3-rosnode python3-rosservice python3-dynamic-reconfigure \
+	python3-std-msgs python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-tf2-msgs
+
 # Every Debian package the project needs (build, firmware toolchain, simulator, tests).
 APT_PACKAGES := build-essential cmake ninja-build pkg-config googletest libgtest-dev \
 	python3-venv python3-dev clang-format \
@@ -17,11 +24,6 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config googletest libgtest
 	simavr libsimavr-dev libsimavrparts1 libelf-dev systemd \
 	$(ROS1_APT_PACKAGES)
 
-# ROS 1 from Debian (ros_comm 1.15.15) for the system interpreter: roscore, rospy, rosbag, rostopic, rosparam,
-# dynamic_reconfigure and the messages of the paper's navigation stack (pnav agent --ros1, tests/ros/ros1).
-ROS1_APT_PACKAGES := python3-roslaunch python3-rosmaster rosout python3-rospy python3-rosbag \
-	python3-rostopic python3-rosparam python3-rosnode python3-rosservice python3-dynamic-reconfigure \
-	python3-std-msgs python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-tf2-msgs
 
 PY_DIRS := $(wildcard host sim hil tests protocol)
 SETUP_STAMP := $(BUILD)/.setup-apt

@@ -7,11 +7,9 @@ from __future__ import annotations
 
 import os
 import queue
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -95,19 +93,18 @@ RELAXED_CAN = {
 
 
 def run_pnav(
-    *args: str, user: str | None = None, timeout_s: float = 120.0
+    *args: str,
+    wrap: Callable[[list[str]], list[str]] | None = None,
+    timeout_s: float = 120.0,
 ) -> subprocess.CompletedProcess[str]:
-    options: dict[str, Any] = {}
-    if user is not None:
-        options = {"user": user, "group": "nogroup", "extra_groups": []}
+    command = [sys.executable, "-m", "pnav", *args]
     return subprocess.run(
-        [sys.executable, "-m", "pnav", *args],
+        command if wrap is None else wrap(command),
         capture_output=True,
         text=True,
         timeout=timeout_s,
         check=False,
         cwd="/",
-        **options,
     )
 
 
@@ -358,29 +355,20 @@ def test_no_can_adapter(tmp_path: Path) -> None:
     assert "ttyUSB7" in line and "adapter" in line
 
 
-def test_unwritable_sysfs(tmp_path: Path) -> None:
-    """GIVEN the virtual Jetson's tree the agent's user may not write (owned by root, the agent run as
-    nobody; a non-root developer makes the files read-only) WHEN the agent starts THEN one line names the
-    file and the udev rule, exit 2, and nothing was written."""
-    # A folder other users may enter (pytest's own are private to its user).
-    root = Path(tempfile.mkdtemp(prefix="pnav-agent-jetson-"))
-    root.chmod(0o755)
-    try:
-        _check_unwritable(root)
-    finally:
-        shutil.rmtree(root, ignore_errors=True)
-
-
-def _check_unwritable(root: Path) -> None:
+def test_unwritable_sysfs(tmp_path: Path, unprivileged: Callable[[list[str]], list[str]]) -> None:
+    """GIVEN the virtual Jetson's tree with its files read-only and the agent without root's power to
+    write them anyway (as a user the udev rule has not given the files to) WHEN the agent starts THEN one
+    line names the file and the udev rule, exit 2, and nothing was written."""
+    root = tmp_path / "jetson"
     with VirtualJetson(load_profile("donkey").section("jetson"), seed=1, sysfs_root=root) as jetson:
         boot = sysfs_settings(jetson)
-        user = "nobody" if os.geteuid() == 0 else None
-        if user is None:
-            for path in root.rglob("*"):
-                if path.is_file():
-                    path.chmod(0o444)
+        for path in root.rglob("*"):
+            if path.is_file():
+                path.chmod(0o444)
         dvfs = ("--dvfs", f"virtual:{root}", "--policy", "udvfs")
-        result = run_pnav("agent", "--profile", "donkey", "--board", "/dev/null", *WITHOUT, *dvfs, user=user)
+        result = run_pnav(
+            "agent", "--profile", "donkey", "--board", "/dev/null", *WITHOUT, *dvfs, wrap=unprivileged
+        )
         line = one_line_error(result, "DVFS")
         assert "permission denied" in line and "scaling_governor" in line and "udev" in line
         assert sysfs_settings(jetson) == boot

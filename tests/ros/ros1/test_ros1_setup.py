@@ -35,6 +35,36 @@ def test_the_venv_sees_rospy_and_the_pip_packages() -> None:
     assert numpy_file.startswith(sys.prefix)
 
 
+REPO = Path(__file__).resolve().parents[3]
+# What pnav's ROS 1 side imports or runs: rospy, rosbag, dynamic_reconfigure, roscore and the tools.
+ROS1_DEBIAN_PACKAGES = {
+    "python3-rospy",
+    "python3-rosbag",
+    "python3-dynamic-reconfigure",
+    "python3-roslaunch",
+    "python3-rostopic",
+    "python3-rosparam",
+    "python3-sensor-msgs",
+    "python3-nav-msgs",
+}
+
+
+def test_make_setup_installs_the_ros1_packages() -> None:
+    """GIVEN the Makefile WHEN make expands the list of Debian packages setup installs THEN every ROS 1
+    package is in it (defined after the list, a := list once expanded to nothing here, and a fresh
+    machine got no roscore)."""
+    result = subprocess.run(
+        ["make", "-s", "-C", str(REPO), "-f", "Makefile", "-f", "-", "print-apt-packages"],
+        input="print-apt-packages:\n\t@echo $(APT_PACKAGES)\n",
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    assert set(result.stdout.split()) >= ROS1_DEBIAN_PACKAGES, result.stdout
+
+
 def test_host_imports_without_rospy_and_says_how_to_get_it() -> None:
     """GIVEN a process where rospy cannot be imported WHEN it imports every pnav.ros.ros1 module and then
     opens the ros1 inputs THEN the imports work without loading rospy and open() fails with one line
