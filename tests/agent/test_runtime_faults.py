@@ -207,3 +207,32 @@ def test_inputs_the_parts_refuse_are_dropped_counted_and_recorded_once(tmp_path:
         assert any("no particles" in text for text in refused)
     finally:
         rig.close()
+
+
+class GoalsOffTheMap(BadInputs):
+    """The world's stack, its goals moved off the map: the planner fails every cycle, for good."""
+
+    name = "off-the-map"
+
+    def poll(self, now_s: float) -> list[InputEvent]:
+        return [
+            Goals(event.stamp_s, (Pose2D(500.0, 500.0, 0.0),), False) if isinstance(event, Goals) else event
+            for event in self.inner.poll(now_s)
+        ]
+
+
+def test_a_goal_that_cannot_be_reached_is_recorded_once_not_every_cycle(tmp_path: Path) -> None:
+    """GIVEN a goal off the map (the planner fails on every cycle while the drives take its stop commands)
+    WHEN the agent runs 2 s THEN the robot holds still and the failure is recorded once (it was recorded on
+    every planner cycle: 5,907 events in one experiment case)."""
+    rig = boardless_rig(tmp_path)
+    try:
+        agent = rig.agent(rig.options("pnav", inputs=GoalsOffTheMap(rig.inputs()), record=tmp_path / "bag"))
+        with agent:
+            agent.run(duration_s=2.0)
+            assert agent.status.planner == "FAILED" and agent.status.commands > 20
+        failed = [text for _, kind, text in events(tmp_path / "bag") if kind == "goal_failed"]
+        assert len(failed) == 1 and "outside the map" in failed[0], failed
+        assert rig.record.max_wheel_rpm < 1.0
+    finally:
+        rig.close()

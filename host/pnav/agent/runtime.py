@@ -493,6 +493,7 @@ class Agent:
         self._relay_command: Any = None
         self._can: Any = None  # the drives' CanConfig once they were opened (for a restart)
         self._command_refused = ""
+        self._goal_failed = ""
         self._dvfs_error = ""
         self._input_refused: set[str] = set()
         # The plain planner (theta 0) at the profile's rate, uncapped, until a decision says otherwise.
@@ -1256,9 +1257,12 @@ class Agent:
         self._send_command(now_s, twist)
         if output.status is PlannerStatus.GOAL_REACHED:
             self._next_goal(now_s)
-        elif output.status is PlannerStatus.FAILED and output.reason != self._command_refused:
-            self._command_refused = output.reason
-            self.event("goal_failed", output.reason)
+        elif output.status is PlannerStatus.FAILED:
+            if output.reason != self._goal_failed:  # once per reason, not once per planner cycle
+                self._goal_failed = output.reason
+                self.event("goal_failed", output.reason)
+        else:
+            self._goal_failed = ""
 
     def _capped(self, twist: Twist) -> Twist:
         cap = self._settings.speed_cap_m_s
