@@ -233,22 +233,30 @@ def test_board_that_forgot_the_host_is_handshaken_again() -> None:
 
 
 @pytest.mark.parametrize(
-    ("before_ms", "after_ms", "reset"),
-    [(60_000, 120, True), (60_000, 60_100, False), ((1 << 32) - 1_000, 500, False)],
-    ids=["uptime-back", "uptime-on", "uptime-wrapped"],
+    ("before_ms", "after_ms", "state", "reset"),
+    [
+        (60_000, 120, wire.LinkState.WAITING, True),
+        (None, 120, wire.LinkState.WAITING, True),
+        (60_000, 120, wire.LinkState.FAILSAFE, True),
+        (60_000, 60_100, wire.LinkState.FAILSAFE, False),
+        ((1 << 32) - 1_000, 500, wire.LinkState.FAILSAFE, False),
+    ],
+    ids=["waiting", "waiting-first-status", "uptime-back", "failsafe", "failsafe-uptime-wrapped"],
 )
 def test_a_restart_whose_boot_announcement_was_lost_is_still_counted(
-    before_ms: int, after_ms: int, reset: bool
+    before_ms: int | None, after_ms: int, state: Any, reset: bool
 ) -> None:
-    """GIVEN a connected core that has seen a STATUS WHEN the next STATUS says `waiting` with an uptime
-    below the last one (the board restarted and its boot announcement was torn by the reset) THEN it
-    counts a board reset and handshakes again; with the uptime going on, or wrapping past 2^32 ms, it is a
-    re-handshake, not a reset."""
+    """GIVEN a connected core WHEN a STATUS says `waiting` (no HELLO since its boot), even as the first
+    STATUS it sees, or its uptime went below the last one (the board restarted and the reset tore its boot
+    announcement) THEN it counts a board reset and handshakes again; a `failsafe` board whose uptime goes
+    on, or wraps past 2^32 ms, ended the session without restarting: a re-handshake, not a reset."""
     core, peer = LinkCore(), Peer()
     connect(core, peer)
-    core.receive(peer.frame(wire.Status(uptime_ms=before_ms, link_state=wire.LinkState.CONNECTED)), 0.1)
+    if before_ms is not None:
+        status = wire.Status(uptime_ms=before_ms, link_state=wire.LinkState.CONNECTED)
+        core.receive(peer.frame(status), 0.1)
     core.take_events()
-    core.receive(peer.frame(wire.Status(uptime_ms=after_ms, link_state=wire.LinkState.WAITING)), 0.2)
+    core.receive(peer.frame(wire.Status(uptime_ms=after_ms, link_state=state)), 0.2)
     assert core.state is LinkState.HANDSHAKING
     assert (core.counters.board_resets, core.counters.rehandshakes) == ((1, 0) if reset else (0, 1))
     assert any(isinstance(event, BoardReset) for event in core.take_events()) is reset

@@ -309,7 +309,9 @@ def test_cli_live_monitor_warns_once_across_a_board_reset(realtime_virtual: Any)
             snapshot["link"]["board_resets"] >= 1 and snapshot["link_state"] == "connected"
         ):
             snapshot = json.loads(process.stdout.readline())
-        assert snapshot["link"]["board_resets"] >= 1 and snapshot["link_state"] == "connected", snapshot
+        assert snapshot["link"]["board_resets"] >= 1 and snapshot["link_state"] == "connected", json.dumps(
+            snapshot["link"]
+        )
         assert snapshot["board"]["config_source"] == "defaults_eeprom_blank"
     finally:
         process.terminate()

@@ -610,13 +610,16 @@ class LinkCore:
             self.last_status = message
             self._events.append(StatusReceived(message))
             if state is LinkState.CONNECTED and message.link_state != wire.LinkState.CONNECTED:
-                # A board whose uptime went backwards restarted, even when its boot announcement was lost
-                # (a reset in the middle of a frame tears the next one).
-                restarted = previous is not None and _uptime_went_back(previous.uptime_ms, message.uptime_ms)
+                # A board in `waiting` (no HELLO since its boot) or whose uptime went backwards restarted,
+                # even when its boot announcement was lost (a reset in the middle of a frame tears the next
+                # one); `failsafe` is a session the board ended, not a restart.
+                restarted = message.link_state == wire.LinkState.WAITING or (
+                    previous is not None and _uptime_went_back(previous.uptime_ms, message.uptime_ms)
+                )
                 self._board_reset(
                     now_s,
                     0,
-                    "the board's uptime went backwards (a restart)"
+                    "the board restarted (its STATUS says so, the boot announcement was lost)"
                     if restarted
                     else f"the board reports link state {message.link_state.name.lower()}",
                     restarted=restarted,
