@@ -1,6 +1,6 @@
-"""The pNav paper's evaluation figures (quoted in /work/shared/reference/FIGURES.md, from its Tables
-power-comparison, latency, finish times, error comparison, time to collision and power_stats) and the
-targets of issue 12 that the experiment checks its own figures against.
+"""The pNav paper's evaluation figures (its Tables power-comparison, latency, finish times, error
+comparison, time to collision and power_stats) and the targets of issue 12 that the experiment checks
+its own figures against.
 
 Every number here is the paper's, never this project's: the report prints them beside what the rig
 measured so that a reader sees both.
