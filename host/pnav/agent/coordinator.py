@@ -319,6 +319,11 @@ class Coordinator:
             sorted(pairs, key=lambda p: (p.power_w, p.worst_ms(0)))
         )
         self.fastest: _Pair = min(pairs, key=lambda p: (p.worst_ms(0), -p.cpu_mhz, -p.gpu_mhz))
+        # The pairs "optimise" may choose (within max_cpu_slowdown_pct), cheapest first: fixed by the
+        # table and the profile, so ranked once here rather than filtered at each decision.
+        self.paced_by_power: tuple[_Pair, ...] = tuple(
+            pair for pair in self.pairs_by_power if self.cpu_tasks_within_slowdown(pair)
+        )
         self.state = ModeState()
 
     @classmethod
@@ -343,7 +348,7 @@ class Coordinator:
     @property
     def cheapest_allowed(self) -> _Pair:
         """The cheapest pair within max_cpu_slowdown_pct (the fastest pair always is)."""
-        return next(pair for pair in self.pairs_by_power if self.cpu_tasks_within_slowdown(pair))
+        return self.paced_by_power[0]
 
     def cpu_tasks_within_slowdown(self, pair: _Pair) -> bool:
         """Whether the pair keeps localization and costmap + local planner (worst case) within
@@ -422,8 +427,8 @@ def decide(
     budget_ms = (t_c_s - config.t_d_s - coordinator.ttc_period_s) * 1000.0 - coordinator.dt0_worst_ms
     chosen: _Pair | None = None
     if parameters.frequencies is FrequencyChoice.OPTIMISE:
-        for pair in coordinator.pairs_by_power:
-            if pair.worst_ms(0) <= budget_ms and coordinator.cpu_tasks_within_slowdown(pair):
+        for pair in coordinator.paced_by_power:
+            if pair.worst_ms(0) <= budget_ms:
                 chosen = pair
                 break
     elif coordinator.fastest.worst_ms(0) <= budget_ms:
