@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -13,6 +14,9 @@ import pytest
 from hypothesis import settings
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+# The helpers every area's tests share (bag_reading) import by name.
+if str(REPO_ROOT / "tests") not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT / "tests"))
 BUILD_DIR = Path(os.environ.get("PNAV_BUILD_DIR", REPO_ROOT / "build"))
 SHARED_DATA = REPO_ROOT / "tests" / "data"
 

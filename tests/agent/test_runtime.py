@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
+from bag_reading import read_bag
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from agent_rig import LockStepRig, open_hall, sysfs_settings, with_agent_keys
@@ -41,17 +41,6 @@ def firmware() -> Path:
     if not elf.is_file():
         pytest.fail(f"{elf} is missing; build it with `make firmware` (make test does)")
     return elf
-
-
-def read_bag(path: Path) -> dict[str, list[tuple[int, Any]]]:
-    """Every message of the bag by topic: (log time ns, message)."""
-    found: dict[str, list[tuple[int, Any]]] = {}
-    with AnyReader([path]) as reader:
-        for connection, stamp_ns, raw in reader.messages():
-            found.setdefault(connection.topic, []).append(
-                (stamp_ns, reader.deserialize(raw, connection.msgtype))
-            )
-    return found
 
 
 @dataclass

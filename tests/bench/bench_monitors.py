@@ -19,10 +19,8 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-import statistics
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +28,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "host"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from timing import per_call_s  # noqa: E402
 
 from pnav.agent.collision import (  # noqa: E402
     CollisionConfig,
@@ -44,18 +45,7 @@ from pnav.geometry import Pose2D, Twist  # noqa: E402
 from pnav.profile import load_profile  # noqa: E402
 
 BEAMS = 720
-BATCHES = 7
 STAGE_BAG = REPO / "tests" / "data" / "bags" / "stage_base_scan.bag"
-
-
-def per_call_s(function: Callable[[], Any], calls: int) -> float:
-    means = []
-    for _ in range(BATCHES):
-        started = time.process_time()
-        for _ in range(calls):
-            function()
-        means.append((time.process_time() - started) / calls)
-    return statistics.median(means)
 
 
 def room_scan() -> LaserScan:

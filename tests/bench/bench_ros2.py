@@ -24,7 +24,6 @@ import tempfile
 import textwrap
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +31,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "host"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from timing import per_call_s  # noqa: E402
 
 from pnav.agent.types import LaserScan, ParticleCloud  # noqa: E402
 from pnav.ros.ros2 import convert, msgs  # noqa: E402
@@ -45,7 +47,6 @@ from pnav.ros.ros2.dds import (  # noqa: E402
 )
 from pnav.ros.ros2.parameters import Outcome, ParameterServer, SetParametersClient  # noqa: E402
 
-BATCHES = 7
 LATENCY_SAMPLES = 100
 FIRST_BENCH_DOMAIN = 100  # held as tests/ros/ros2 hold theirs (DomainLock), so neither sees the other
 PUBLISHER = textwrap.dedent(
@@ -67,16 +68,6 @@ PUBLISHER = textwrap.dedent(
     participant.close()
     """
 )
-
-
-def per_call_s(function: Callable[[], Any], calls: int) -> float:
-    means = []
-    for _ in range(BATCHES):
-        started = time.process_time()
-        for _ in range(calls):
-            function()
-        means.append((time.process_time() - started) / calls)
-    return statistics.median(means)
 
 
 def latency(config: DdsConfig) -> list[float]:

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
+from bag_reading import read_bag
 
 from pnav_hil.rig import RigConfig
 from pnav_hil.rig.result import RIG_FILE, RigRun
@@ -49,17 +49,6 @@ def config(policy: str, firmware: Path, **options: Any) -> RigConfig:
         firmware=firmware,
         **settings,
     )
-
-
-def read_bag(path: Path) -> dict[str, list[tuple[int, Any]]]:
-    """Every message of the agent's bag by topic: (log time ns, message)."""
-    found: dict[str, list[tuple[int, Any]]] = {}
-    with AnyReader([path]) as reader:
-        for connection, stamp_ns, raw in reader.messages():
-            found.setdefault(connection.topic, []).append(
-                (stamp_ns, reader.deserialize(raw, connection.msgtype))
-            )
-    return found
 
 
 @dataclass
