@@ -8,6 +8,7 @@ pnav.agent learns from), wrapped in the MotorPowerPredictor interface: a real mo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,11 +90,13 @@ def drive(
     *,
     max_seconds: float,
     power_model: DriveTrainModel | None = None,
+    on_output: Callable[[World, PlannerOutput], None] | None = None,
 ) -> DriveLog:
     """Drives the robot to each goal in turn, lock-step: the planner runs at its controller frequency, the
     LiDAR scans at its rate, the world steps in between. Stops at the last goal, a failure or max_seconds
     of simulated time. The true pose stands in for the localization (the planner is under test, not MCL).
-    power_model, when given, integrates the motors' power at the commanded wheel speeds."""
+    power_model, when given, integrates the motors' power at the commanded wheel speeds; on_output sees the
+    world and each cycle's output (a test changes the world there: someone leaves)."""
     log = DriveLog()
     scan: LaserScan | None = None
     scan_period_s = 1.0 / world.lidar.rate_hz
@@ -113,6 +116,8 @@ def drive(
             output = planner.step(now, pose_of(world), twist, scan)
             log.outputs.append(output)
             log.poses.append(pose_of(world))
+            if on_output is not None:
+                on_output(world, output)
             if output.status is PlannerStatus.GOAL_REACHED:
                 log.reached.append(now)
                 goal_index += 1

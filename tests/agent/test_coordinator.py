@@ -453,7 +453,12 @@ def _profile_with(tmp_path: Path, old: str, new: str) -> Path:
     ("old", "new", "error", "message"),
     [
         ("t_d_s = 1.0", "t_d_s = 1.0\nt_safe = 2", ProfileError, "coordinator.t_safe is not a known key"),
-        ("controller_frequency_hz = 10", "controller_frequency_hz = 15", ProfileError, "is not allowed"),
+        (
+            "amcl_beams = 30\ncontroller_frequency_hz = 20",
+            "amcl_beams = 30\ncontroller_frequency_hz = 15",
+            ProfileError,
+            "is not allowed",
+        ),
         ("yolo_wait_ms = 200", "yolo_wait_ms = 300", ProfileError, "yolo_wait_ms = 300 is out of range"),
         ("max_particles = 500", "max_particles = 100", ProfileError, "max_particles = 100 is out of range"),
         ('frequencies = "optimise"', 'frequencies = "fast"', ProfileError, "is not allowed"),

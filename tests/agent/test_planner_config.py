@@ -19,7 +19,8 @@ from pnav.profile import PROFILES_DIR, ProfileError, load_profile
 def test_shipped_profiles_give_a_planner_within_the_robot_limits(name: str) -> None:
     """GIVEN a shipped profile WHEN its planner settings are read THEN the DWA runs at 20 Hz with Nav2 DWB's
     1.7 s and 20 x 20 samples (x 5 sideways for the mecanum Donkey), its speeds fit the wheels' limits,
-    theta is positive (pNav; the coordinator sets 0 for SP) and trajectories fit the local costmap."""
+    theta is positive (pNav; the coordinator sets 0 for SP), trajectories fit the local costmap and
+    the global plan is refreshed every second (Nav2's rate)."""
     config = PlannerConfig.from_profile(load_profile(name))
     dwa, limits = config.dwa, config.limits
     assert (dwa.controller_frequency_hz, dwa.sim_time_s, dwa.vx_samples, dwa.wz_samples) == (
@@ -35,6 +36,7 @@ def test_shipped_profiles_give_a_planner_within_the_robot_limits(name: str) -> N
     assert reach <= config.local_costmap_size_m / 2
     assert config.inflation.inscribed_radius_m == limits.footprint_radius_m
     assert config.obstacle_range_m <= config.raytrace_range_m
+    assert config.replan_period_s == 1.0
 
 
 def edited(tmp_path: Path, name: str, old: str, new: str) -> Path:
@@ -71,6 +73,12 @@ def edited(tmp_path: Path, name: str, old: str, new: str) -> Path:
             "theta_power = 0.5",
             'theta_power = "high"',
             r"planner.theta_power = 'high' is not a finite number",
+        ),
+        (
+            "donkey",
+            "replan_period_s = 1.0",
+            "replan_period_s = -1.0",
+            r"planner.replan_period_s = -1 is out of range; use a value in \[0, 60\] s",
         ),
         (
             "donkey",

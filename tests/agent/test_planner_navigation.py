@@ -6,6 +6,7 @@ The true pose stands in for the localization: the planner is under test here, no
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pnav.agent.planner import PlannerConfig, PlannerStatus, PowerAwarePlanner
+from pnav.agent.planner import PlannerConfig, PlannerOutput, PlannerStatus, PowerAwarePlanner
 from pnav.agent.planner.path import PathTrack
 from pnav.agent.planner.recovery import RecoveryMotion
 from pnav.agent.types import Plan
@@ -22,10 +23,10 @@ from pnav.geometry import Pose2D, Twist
 from pnav.profile import load_profile
 from pnav_sim.motor_model import DriveTrainModel
 from pnav_sim.world import World, load_layout
-from pnav_sim.world.layouts import Rect, box_walls, from_rects
+from pnav_sim.world.layouts import PersonSpec, Rect, box_walls, from_rects
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from planner_sim import DriveTrainPowerPredictor, drive, laser_scan_of, occupancy_map_of, pose_of
+from planner_sim import DriveLog, DriveTrainPowerPredictor, drive, laser_scan_of, occupancy_map_of, pose_of
 
 WAFFLE = load_profile("turtlebot_waffle")
 
@@ -112,6 +113,64 @@ def test_replans_when_a_new_obstacle_blocks_the_path() -> None:
     assert over_crate.any() and np.all(replan_y[over_crate] > 3.2)
     assert log.outputs[-1].status is PlannerStatus.GOAL_REACHED
     assert world.wall_contact_steps == 0
+
+
+def drive_past_two_people_who_leave(replan_period_s: float) -> tuple[DriveLog, list[float]]:
+    """A 6 x 4 m room with a block in the middle and two ways round it as wide, the lower one shorter, and
+    two people standing side by side in the lower way; they leave as soon as the planner has replanned
+    round them (its second PLANNING). Returns the drive and the time they left."""
+    room = [*box_walls(0.0, 0.0, 6.0, 4.0), (1.5, 1.5, 4.5, 2.5)]
+    world = World(from_rects("room", room, start_pose=(0.4, 0.75, 0.0)), WAFFLE, seed=4, people=0)
+    for y_m in (0.4, 1.1):
+        world.add_person(PersonSpec(start=(3.2, y_m), speed_m_s=0.0, route=((3.2, y_m),)))
+    planner = waffle_planner(room)
+    planner.config = dataclasses.replace(planner.config, replan_period_s=replan_period_s)
+    left_s: list[float] = []
+    plans = [0]
+
+    def leave_after_the_detour(world: World, output: PlannerOutput) -> None:
+        plans[0] += output.status is PlannerStatus.PLANNING
+        if plans[0] == 2 and not left_s:
+            world.remove_person(1)
+            world.remove_person(0)
+            left_s.append(output.stamp_s)
+
+    log = drive(world, planner, [Pose2D(5.6, 0.75)], max_seconds=120.0, on_output=leave_after_the_detour)
+    assert left_s, "the planner never replanned round the people"
+    assert log.outputs[-1].status is PlannerStatus.GOAL_REACHED, log.failed_reason
+    assert world.wall_contact_steps == 0 and world.person_contact_steps == 0
+    return log, left_s
+
+
+def passing_y_m(log: DriveLog) -> float:
+    """Where the robot passed the block's middle (x = 3 m)."""
+    return next(pose.y_m for pose in log.poses if pose.x_m >= 3.0)
+
+
+def test_a_detour_ends_once_the_people_who_closed_the_way_have_left() -> None:
+    """GIVEN two people closing the short way round a block, who leave once the planner has replanned
+    round them by the long way
+    WHEN the planner replans every replan_period_s = 1 s (Nav2's rate)
+    THEN within 1.2 s of their leaving a new plan (status still RUNNING, new_plan set) takes the short way
+    again, and the robot drives it; with replan_period_s = 0 (plans only for a goal, a block or a
+    recovery, as move_base's planner_frequency 0) the robot keeps to the detour until a "no progress"
+    recovery, and reaches the goal at least 10 s later."""
+    log, left_s = drive_past_two_people_who_leave(1.0)
+    refreshed = [
+        output
+        for output in log.outputs
+        if output.stamp_s > left_s[0] and output.new_plan and output.status is PlannerStatus.RUNNING
+    ]
+    assert refreshed and refreshed[0].stamp_s - left_s[0] <= 1.2
+    x_m, y_m = dense(refreshed[0].global_plan)
+    at_block = (x_m > 2.8) & (x_m < 3.6)
+    assert at_block.any() and np.all(y_m[at_block] < 1.5)
+    assert passing_y_m(log) < 1.5
+    assert not any(output.status is PlannerStatus.RECOVERING for output in log.outputs)
+    kept, _ = drive_past_two_people_who_leave(0.0)
+    recovering = [output for output in kept.outputs if output.status is PlannerStatus.RECOVERING]
+    assert recovering and "no progress" in recovering[0].reason
+    assert kept.reached[0] - log.reached[0] >= 10.0
 
 
 def test_brakes_when_an_obstacle_is_suddenly_too_close() -> None:

@@ -122,8 +122,11 @@ def test_pnav_writes_the_coordinators_clocks_to_sysfs(hall: HallRun) -> None:
     assert saving, "the coordinator never lowered the clocks"
     assert all(int(s[f"policy{p}/scaling_max_freq"]) in CPU_LEVELS_KHZ for s in pinned for p in (0, 2, 4, 6))
     assert (2188.8, 420.75) in hall.decisions  # the lowest GPU at the CPU that keeps the tasks' pace
-    assert NavigationSettings(500, 30, 200, 10) in hall.inputs.applied
-    assert NavigationSettings(3000, 180, 0, 30) in hall.inputs.applied
+    modes = load_profile("donkey").section("coordinator")
+    for mode in ("power_saving", "performance"):
+        table = modes.section(mode)
+        keys = ("max_particles", "amcl_beams", "yolo_wait_ms", "controller_frequency_hz")
+        assert NavigationSettings(*(table.get_int(key) for key in keys)) in hall.inputs.applied
 
 
 def test_the_safe_exit_restores_clocks_stops_drives_and_opens_the_relay(hall: HallRun) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -69,9 +70,9 @@ def test_the_board_reset_and_unplugged_comes_back_with_the_motor_relay_on(tmp_pa
         rig.close()
 
 
-def boardless_rig(tmp_path: Path) -> LockStepRig:
+def boardless_rig(tmp_path: Path, **agent_keys: Any) -> LockStepRig:
     return LockStepRig(
-        with_agent_keys(load_profile("donkey"), optional=["board"]),
+        with_agent_keys(load_profile("donkey"), optional=["board"], **agent_keys),
         None,
         tmp=tmp_path,
         world=open_hall(),
@@ -233,6 +234,31 @@ def test_a_goal_that_cannot_be_reached_is_recorded_once_not_every_cycle(tmp_path
             assert agent.status.planner == "FAILED" and agent.status.commands > 20
         failed = [text for _, kind, text in events(tmp_path / "bag") if kind == "goal_failed"]
         assert len(failed) == 1 and "outside the map" in failed[0], failed
+        assert rig.record.max_wheel_rpm < 1.0
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize("retry_s", [2.0, 0.0])
+def test_a_failed_goal_is_tried_again_after_goal_retry_s(tmp_path: Path, retry_s: float) -> None:
+    """GIVEN a goal the planner cannot reach (off the map; in the warehouse a person standing on a
+    waypoint failed the goal, and the patrol ended there) WHEN the agent runs 7 s with goal_retry_s = 2
+    THEN after each failure it holds still for 2 s and tries the goal again (a goal_retry event each time;
+    the failure, the same each time, recorded once); with goal_retry_s = 0 it fails and stays failed."""
+    rig = boardless_rig(tmp_path, goal_retry_s=retry_s)
+    try:
+        agent = rig.agent(rig.options("pnav", inputs=GoalsOffTheMap(rig.inputs()), record=tmp_path / "bag"))
+        with agent:
+            agent.run(duration_s=7.0)
+        recorded = events(tmp_path / "bag")
+        failed = [stamp_ns / 1e9 for stamp_ns, kind, _ in recorded if kind == "goal_failed"]
+        retries = [stamp_ns / 1e9 for stamp_ns, kind, _ in recorded if kind == "goal_retry"]
+        if retry_s > 0:
+            assert len(retries) == 3 and len(failed) == 1, (failed, retries)
+            gaps = np.diff([failed[0], *retries])
+            assert np.all((gaps >= retry_s) & (gaps <= retry_s + 0.1)), gaps
+        else:
+            assert retries == [] and len(failed) == 1
         assert rig.record.max_wheel_rpm < 1.0
     finally:
         rig.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -9,9 +11,11 @@ import pytest
 
 from pnav.errors import PnavError
 from pnav.profile import Profile
-from pnav_sim.localization import MclConfig, MonteCarloLocalization, pose_error
+from pnav_sim.localization import MclConfig, MonteCarloLocalization, amcl_alphas, pose_error
+from pnav_sim.localization.mcl import NAV2_DEFAULT_ALPHA, Alphas
 from pnav_sim.world import World, load_layout
 from pnav_sim.world.controller import WaypointController
+from pnav_sim.world.kinematics import Twist
 from pnav_sim.world.layouts import Layout
 from pnav_sim.world.loop import mcl_for, run_loop
 
@@ -157,3 +161,70 @@ def test_filter_refuses_bad_use(turtlebot3: Layout, waffle: Profile) -> None:
         MonteCarloLocalization(turtlebot3.grid, MclConfig(odom_model="legs"))
     with pytest.raises(PnavError, match="no free cell"):
         mcl.initialise_uniform((100.0, 100.0, 101.0, 101.0), (0.0, 1.0))
+
+
+def test_the_profiles_amcl_alphas_reach_the_filter(donkey: Profile) -> None:
+    """GIVEN Donkey's profile, one without an [amcl] table, and bad [amcl] tables WHEN a filter is made or
+    the alphas read THEN Donkey's alphas are in the filter, Nav2's default 0.2 stands in for a missing table,
+    and a wrong count, a value above 1 or an unknown key is one line naming [amcl] and the fix."""
+    office = load_layout("office")
+    mcl = mcl_for(World(office, donkey, people=0), max_particles=500, beams=30, seed=1)
+    assert (
+        mcl.config.alphas
+        == tuple(donkey.section("amcl").get_float_list("alphas"))
+        == (0.02, 0.02, 0.05, 0.02, 0.05)
+    )
+    raw = copy.deepcopy(dict(donkey.raw))
+    del raw["amcl"]
+    assert amcl_alphas(Profile(donkey.path, raw)) == (NAV2_DEFAULT_ALPHA,) * 5
+    for table, problem in (
+        ({"alphas": [0.1, 0.1]}, r"amcl\.alphas = \[0\.1, 0\.1\] is not five values in \[0, 1\]; give"),
+        ({"alphas": [0.1, 0.1, 0.1, 0.1, 2.0]}, r"is not five values in \[0, 1\]"),
+        ({"alphas": [0.1, 0.1, 0.1, 0.1, -0.1]}, r"amcl\.alphas\[4\] = -0\.1 is out of range"),
+        ({"alpha": [0.1] * 5}, r"amcl\.alpha is not a known key; use only alphas"),
+    ):
+        raw["amcl"] = table
+        with pytest.raises(PnavError, match=problem):
+            amcl_alphas(Profile(donkey.path, raw))
+
+
+def spin_and_strafe(profile: Profile, alphas: Alphas | None, seed: int) -> list[tuple[float, float]]:
+    """Donkey in the office corridor, 500 particles and 30 beams (pNav's power-saving settings), turning at
+    1 rad/s one way and then the other while strafing 0.15 m/s left and right and creeping forward, as its
+    planner does behind a capped obstacle; per scan from 2 s on, the position error and the confidence."""
+    world = World(load_layout("office"), profile, seed=seed, start_pose=(3.0, 1.3, 0.0))
+    mcl = mcl_for(world, max_particles=500, beams=30, seed=seed)
+    if alphas is not None:
+        mcl.config = dataclasses.replace(mcl.config, alphas=alphas)
+    mcl.initialise_gaussian(world.true_pose, 0.05, 0.03)
+    steps_per_scan = round(1.0 / (world.lidar.rate_hz * world.step_s))
+    history = []
+    for scan in range(60):
+        for _ in range(steps_per_scan):
+            seconds = world.time_s
+            strafe_m_s = -0.15 if seconds % 6.0 < 3.0 else 0.15
+            turn_rad_s = 1.0 if seconds % 4.0 < 2.0 else -1.0
+            world.set_wheel_speeds(world.kinematics.wheel_speeds(Twist(0.15, strafe_m_s, turn_rad_s)))
+            world.step()
+        mcl.update(world.odometry.pose, world.scan())
+        estimate = mcl.estimate(world.odometry.pose)
+        if scan >= 10:
+            history.append((pose_error(estimate.pose, world.true_pose)[0], estimate.confidence))
+    return history
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_donkeys_alphas_keep_the_cloud_tight_enough_for_power_saving(donkey: Profile, seed: int) -> None:
+    """GIVEN Donkey turning on the spot while strafing (spin_and_strafe) WHEN MCL runs with the profile's
+    alphas THEN the estimate stays within 5 cm and the confidence above the coordinator's
+    confidence_min plus its hysteresis, so power saving may stay on; with Nav2's default 0.2 (a noise std of
+    45 % of the motion, against a 2-sigma slip of 7 % and 11 % for this base) the same drive never reaches
+    that confidence and strays at least twice as far."""
+    thresholds = donkey.section("coordinator")
+    enough = thresholds.get_float("confidence_min") + thresholds.get_float("confidence_hysteresis")
+    tuned = spin_and_strafe(donkey, None, seed)
+    assert max(error for error, _ in tuned) < 0.05
+    assert min(confidence for _, confidence in tuned) > enough
+    default = spin_and_strafe(donkey, (NAV2_DEFAULT_ALPHA,) * 5, seed)
+    assert max(confidence for _, confidence in default) < enough
+    assert max(error for error, _ in default) > 2 * max(error for error, _ in tuned)

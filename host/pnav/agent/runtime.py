@@ -97,6 +97,7 @@ AGENT_KEYS: tuple[str, ...] = (
     "inputs",
     "motor_relay",
     "drive_reset_period_s",
+    "goal_retry_s",
 )
 PARTS: tuple[str, ...] = ("board", "drives", "dvfs", "jetson", "inputs")
 # The agent's policies: the DVFS policy that sets the clocks, and whether the coordinator's decisions drive
@@ -159,6 +160,7 @@ class AgentConfig:
     inputs: str = "none"
     motor_relay: str | None = None
     drive_reset_period_s: float = 2.0
+    goal_retry_s: float = 5.0
 
     @classmethod
     def from_profile(cls, profile: Profile) -> AgentConfig:
@@ -186,6 +188,7 @@ class AgentConfig:
             drive_reset_period_s=section.get_float(
                 "drive_reset_period_s", 2.0, minimum=0.1, maximum=600.0, unit="s"
             ),
+            goal_retry_s=section.get_float("goal_retry_s", 5.0, minimum=0.0, maximum=3600.0, unit="s"),
         )
 
 
@@ -494,6 +497,7 @@ class Agent:
         self._can: Any = None  # the drives' CanConfig once they were opened (for a restart)
         self._command_refused = ""
         self._goal_failed = ""
+        self._goal_failed_s = math.nan
         self._dvfs_error = ""
         self._input_refused: set[str] = set()
         # The plain planner (theta 0) at the profile's rate, uncapped, until a decision says otherwise.
@@ -1248,7 +1252,7 @@ class Agent:
         recorder = self.recorder
         if recorder is not None:
             stamp_ns = self._log_ns(now_s)
-            if output.status is PlannerStatus.PLANNING:
+            if output.new_plan or output.status is PlannerStatus.PLANNING:
                 recorder.plan(stamp_ns, self._ns(now_s), output.global_plan)
             recorder.plan(stamp_ns, self._ns(now_s), output.local_plan)
         speed = self._speed_m_s(self._twist())
@@ -1261,8 +1265,25 @@ class Agent:
             if output.reason != self._goal_failed:  # once per reason, not once per planner cycle
                 self._goal_failed = output.reason
                 self.event("goal_failed", output.reason)
+            self._retry_goal(now_s)
         else:
             self._goal_failed = ""
+            self._goal_failed_s = math.nan
+
+    def _retry_goal(self, now_s: float) -> None:
+        """A failed goal is tried again after goal_retry_s of standing still (0: never): a person standing on
+        a waypoint, or in the only way to it, has usually left by then, and a patrol should not end there."""
+        retry_s = self.config.goal_retry_s
+        if retry_s <= 0.0 or not self.goals or self.planner is None:
+            return
+        if math.isnan(self._goal_failed_s):
+            self._goal_failed_s = now_s
+        elif now_s - self._goal_failed_s >= retry_s:
+            self._goal_failed_s = math.nan
+            self.event(
+                "goal_retry", f"goal {self.goal_index + 1} of {len(self.goals)} again after {retry_s:g} s"
+            )
+            self.planner.set_goal(now_s, self.goals[self.goal_index])
 
     def _capped(self, twist: Twist) -> Twist:
         cap = self._settings.speed_cap_m_s

@@ -7,6 +7,7 @@ from pnav_sim.localization.mcl import (
     MclConfig,
     MonteCarloLocalization,
     PoseEstimate,
+    amcl_alphas,
     pose_error,
 )
 
@@ -17,5 +18,6 @@ __all__ = [
     "MclConfig",
     "MonteCarloLocalization",
     "PoseEstimate",
+    "amcl_alphas",
     "pose_error",
 ]

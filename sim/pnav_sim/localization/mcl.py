@@ -3,7 +3,8 @@
 - Likelihood field: each cell holds z_hit * exp(-d^2 / 2 sigma_hit^2) + z_rand / range_max, d the distance to
   the nearest occupied cell (capped at likelihood_max_dist_m); a particle's weight is multiplied by
   1 + sum over beams of p^3 (AMCL's likelihood_field model).
-- Motion: AMCL's odometry models ("diff" for differential drive, "omni" for mecanum), noise alpha1..alpha5.
+- Motion: AMCL's odometry models ("diff" for differential drive, "omni" for mecanum), noise alpha1..alpha5
+  (Nav2's names and order; the profile's [amcl] alphas, amcl_alphas()).
 - A filter update happens when odometry moved more than update_min_d_m or update_min_a_rad; systematic
   (low-variance) resampling every resample_interval updates.
 - max_particles (500..3000, as pNav's coordinator tunes it) and beams can be changed at run time; a new
@@ -21,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pnav.errors import PnavError
+from pnav.profile import Profile
 from pnav_sim.world.lidar import Scan
 from pnav_sim.world.mapfile import OccupancyGrid
 
@@ -29,6 +31,21 @@ Pose = tuple[float, float, float]
 
 MIN_PARTICLES = 500
 MAX_PARTICLES = 3000
+NAV2_DEFAULT_ALPHA = 0.2
+Alphas = tuple[float, float, float, float, float]
+
+
+def amcl_alphas(profile: Profile) -> Alphas:
+    """The odometry noise alpha1..alpha5 of the profile's [amcl] table (Nav2's default 0.2 without it)."""
+    section = profile.section("amcl", required=False)
+    section.reject_unknown(("alphas",))
+    values = section.get_float_list("alphas", [NAV2_DEFAULT_ALPHA] * 5, minimum=0.0)
+    if len(values) != 5 or any(value > 1.0 for value in values):
+        raise PnavError(
+            f"profile {profile.path.name}: amcl.alphas = {values} is not five values in [0, 1]",
+            "give alpha1..alpha5 in Nav2's order, e.g. alphas = [0.2, 0.2, 0.2, 0.2, 0.2]",
+        )
+    return (values[0], values[1], values[2], values[3], values[4])
 
 
 @dataclass(frozen=True)
@@ -42,7 +59,13 @@ class MclConfig:
     range_max_m: float = 3.5
     laser_x_m: float = 0.0
     odom_model: str = "diff"
-    alphas: tuple[float, float, float, float, float] = (0.2, 0.2, 0.2, 0.2, 0.2)
+    alphas: Alphas = (
+        NAV2_DEFAULT_ALPHA,
+        NAV2_DEFAULT_ALPHA,
+        NAV2_DEFAULT_ALPHA,
+        NAV2_DEFAULT_ALPHA,
+        NAV2_DEFAULT_ALPHA,
+    )
     update_min_d_m: float = 0.2
     update_min_a_rad: float = 0.2
     resample_interval: int = 1

@@ -10,7 +10,7 @@ from typing import Any
 
 from pnav.errors import PnavError
 from pnav.profile import Profile
-from pnav_sim.localization.mcl import MclConfig, MonteCarloLocalization, compose, pose_error
+from pnav_sim.localization.mcl import MclConfig, MonteCarloLocalization, amcl_alphas, compose, pose_error
 from pnav_sim.world.controller import WaypointController
 from pnav_sim.world.layouts import Layout, Pose
 from pnav_sim.world.lidar import Scan
@@ -37,6 +37,7 @@ def mcl_for(world: World, *, max_particles: int, beams: int, seed: int) -> Monte
         range_max_m=world.lidar.range_max_m,
         laser_x_m=world.lidar.mount_x_m,
         odom_model="diff" if world.kinematics.kind == "differential" else "omni",
+        alphas=amcl_alphas(world.profile),
         update_min_d_m=0.1,
         update_min_a_rad=0.1,
     )

@@ -183,6 +183,7 @@ class World:
         if not 0 <= count <= MAX_PEOPLE:
             raise PnavError(f"people = {count} is out of range", f"use 0..{MAX_PEOPLE} people")
         self.layout = layout
+        self.profile = profile
         self.body_spec: BodySpec = body_from_profile(profile)
         self.lidar: LidarSpec = lidar_from_profile(profile)
         self.camera: CameraSpec = camera_from_profile(profile)

@@ -50,6 +50,7 @@ PLANNER_KEYS = (
     "rotate_speed_rad_s",
     "max_recoveries",
     "scan_timeout_s",
+    "replan_period_s",
 )
 
 
@@ -69,6 +70,7 @@ class PlannerConfig:
     raytrace_range_m: float
     scan_timeout_s: float = 1.0
     lidar_mount_x_m: float = 0.0
+    replan_period_s: float = 0.0
 
     def __post_init__(self) -> None:
         self.check_reach(self.dwa)
@@ -186,6 +188,9 @@ class PlannerConfig:
                 ),
                 scan_timeout_s=section.get_float("scan_timeout_s", minimum=0.05, maximum=10.0, unit="s"),
                 lidar_mount_x_m=mount_x_m,
+                replan_period_s=section.get_float(
+                    "replan_period_s", 0.0, minimum=0.0, maximum=60.0, unit="s"
+                ),
             )
         except ProfileError:
             raise

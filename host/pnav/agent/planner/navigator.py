@@ -73,6 +73,7 @@ class PlannerOutput:
     reason: str = ""
     recoveries: int = 0
     choice: DwaChoice | None = None
+    new_plan: bool = False  # global_plan was made this cycle (PLANNING, or a RUNNING refresh)
 
 
 class PowerAwarePlanner:
@@ -107,6 +108,8 @@ class PowerAwarePlanner:
         self._previous = Twist()
         self._best_remaining_m: float | None = None
         self._progress_time_s = 0.0
+        self._planned_s = -math.inf
+        self._plans_output = 0
 
     # Run-time settings (the coordinator's knobs).
     @property
@@ -162,6 +165,8 @@ class PowerAwarePlanner:
             if refused is not None:
                 return refused
             replanned = True
+        elif 0.0 < self.config.replan_period_s <= now_s - self._planned_s:
+            self._refresh(now_s, pose)
         assert self.track is not None
         self._locate(pose)
         if self._blocked(pose):
@@ -178,7 +183,7 @@ class PowerAwarePlanner:
         if distance_to_goal <= self.settings.goal_tolerance_m:
             return self._at_goal(now_s, pose, twist, goal)
 
-        remaining = float(track.remaining_m(np.array(self._robot_s_m), np.array(self._robot_offset_m)))
+        remaining = self._remaining_m()
         if self._best_remaining_m is None:
             self._best_remaining_m = remaining  # a new plan or a recovery: measure from here
         elif remaining < self._best_remaining_m - self.config.recovery.progress_min_m:
@@ -243,14 +248,44 @@ class PowerAwarePlanner:
             return self._recover(
                 now_s, pose, f"the way is blocked by obstacles the LiDAR sees ({error.problem})"
             )
+        self._adopt(now_s, path, self._track_of(path))
+        return None
+
+    def _refresh(self, now_s: float, pose: Pose2D) -> None:
+        """Nav2's replanning at a fixed rate, so that a detour ends once the short way is clear again: a new
+        plan shorter than what is left of the current one by more than progress_min_m replaces it, and that
+        counts as progress. The goal is the same, so the status stays RUNNING. Otherwise (no path, or no
+        shorter one) the current plan stays; the blocked check decides about it."""
+        assert self.goal is not None
+        self._planned_s = now_s
+        start, goal = (pose.x_m, pose.y_m), (self.goal.x_m, self.goal.y_m)
+        try:
+            path = plan_path(self.global_costmap, start, goal, cost_factor=self.config.path_cost_factor)
+        except NoPathError:
+            return
+        track = self._track_of(path)
+        self._locate(pose)
+        if track.length_m >= self._remaining_m() - self.config.recovery.progress_min_m:
+            return
+        self._adopt(now_s, path, track)
+        self._progress_time_s = now_s
+
+    def _track_of(self, path: GridPath) -> PathTrack:
+        simplify_m = SIMPLIFY_SHARE * self.global_costmap.resolution_m
+        return PathTrack.from_points(path.x_m, path.y_m, simplify_m=simplify_m)
+
+    def _remaining_m(self) -> float:
+        assert self.track is not None
+        return float(self.track.remaining_m(np.array(self._robot_s_m), np.array(self._robot_offset_m)))
+
+    def _adopt(self, now_s: float, path: GridPath, track: PathTrack) -> None:
         self.path = path
-        path_resolution = self.global_costmap.resolution_m
-        self.track = PathTrack.from_points(path.x_m, path.y_m, simplify_m=SIMPLIFY_SHARE * path_resolution)
+        self.track = track
         self._robot_s_m = 0.0
         self._best_remaining_m = None
         self._need_plan = False
+        self._planned_s = now_s
         self.plans_made += 1
-        return None
 
     def _locate(self, pose: Pose2D) -> None:
         assert self.track is not None
@@ -361,7 +396,13 @@ class PowerAwarePlanner:
             reason=self.reason,
             recoveries=self.recoveries,
             choice=choice,
+            new_plan=self._take_new_plan(),
         )
+
+    def _take_new_plan(self) -> bool:
+        new = self.plans_made != self._plans_output
+        self._plans_output = self.plans_made
+        return new
 
 
 def _moving(twist: Twist) -> bool:
