@@ -1265,16 +1265,16 @@ class Agent:
             if output.reason != self._goal_failed:  # once per reason, not once per planner cycle
                 self._goal_failed = output.reason
                 self.event("goal_failed", output.reason)
-            self._retry_goal(now_s)
+            self._retry_goal(now_s, planner)
         else:
             self._goal_failed = ""
             self._goal_failed_s = math.nan
 
-    def _retry_goal(self, now_s: float) -> None:
+    def _retry_goal(self, now_s: float, planner: PowerAwarePlanner) -> None:
         """A failed goal is tried again after goal_retry_s of standing still (0: never): a person standing on
         a waypoint, or in the only way to it, has usually left by then, and a patrol should not end there."""
         retry_s = self.config.goal_retry_s
-        if retry_s <= 0.0 or not self.goals or self.planner is None:
+        if retry_s <= 0.0 or not self.goals:
             return
         if math.isnan(self._goal_failed_s):
             self._goal_failed_s = now_s
@@ -1283,7 +1283,7 @@ class Agent:
             self.event(
                 "goal_retry", f"goal {self.goal_index + 1} of {len(self.goals)} again after {retry_s:g} s"
             )
-            self.planner.set_goal(now_s, self.goals[self.goal_index])
+            planner.set_goal(now_s, self.goals[self.goal_index])
 
     def _capped(self, twist: Twist) -> Twist:
         cap = self._settings.speed_cap_m_s

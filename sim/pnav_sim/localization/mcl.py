@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pnav.errors import PnavError
-from pnav.profile import Profile
+from pnav.profile import Profile, ProfileError
 from pnav_sim.world.lidar import Scan
 from pnav_sim.world.mapfile import OccupancyGrid
 
@@ -41,7 +41,7 @@ def amcl_alphas(profile: Profile) -> Alphas:
     section.reject_unknown(("alphas",))
     values = section.get_float_list("alphas", [NAV2_DEFAULT_ALPHA] * 5, minimum=0.0)
     if len(values) != 5 or any(value > 1.0 for value in values):
-        raise PnavError(
+        raise ProfileError(
             f"profile {profile.path.name}: amcl.alphas = {values} is not five values in [0, 1]",
             "give alpha1..alpha5 in Nav2's order, e.g. alphas = [0.2, 0.2, 0.2, 0.2, 0.2]",
         )
